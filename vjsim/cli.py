@@ -42,6 +42,32 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     return EXIT_OK if failed == 0 else EXIT_CHECK_FAILED
 
 
+def _cmd_optimize(args: argparse.Namespace) -> int:
+    from .files import prepare_output_dir
+    from .pipeline import run_optimize
+    from .task import load_task
+
+    task = load_task(args.task)
+    out_dir = prepare_output_dir(args.out)
+    outcome = run_optimize(task, out_dir, plots=not args.no_plots)
+    program = outcome.program
+    n = len(program.points)
+    config = "auto" if task.config is None else task.config
+    print(f"{task.name}: {task.robot}, {task.count[0]} x {task.count[1]} = {n} points, lift {task.lift_height * 1e3:g} mm in {task.lift_steps} steps, config {config}")
+    print(f"  admissible before (taught alpha {np.degrees(task.lift_alpha):g} deg): {program.admissible_before} of {n}")
+    print(f"  admissible after optimisation:            {program.admissible} of {n}")
+    margins = [p.margin for p in program.points if p.admissible]
+    if margins:
+        print(f"  joint-limit margin of admissible lifts: min {np.degrees(min(margins)):.2f} deg, mean {np.degrees(np.mean(margins)):.2f} deg")
+    print(f"  optimiser: {outcome.seconds:.2f} s")
+    for path in outcome.files:
+        print(f"  wrote {path}")
+    if args.strict and program.admissible < n:
+        print(f"  --strict: {n - program.admissible} points are not admissible")
+        return EXIT_CHECK_FAILED
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="vjsim", description=__doc__.splitlines()[0])
@@ -52,6 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
     robots.add_argument("names", nargs="*", help="robots to show (default: all)")
     robots.add_argument("--samples", type=int, default=1000, help="random poses per robot (default 1000)")
     robots.set_defaults(run=_cmd_robots)
+
+    optimize = sub.add_parser("optimize", help="choose alpha0/alpha1 per grid point; write program.json and plots")
+    optimize.add_argument("task", help="task file (TOML)")
+    optimize.add_argument("--out", required=True, help="output folder")
+    optimize.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    optimize.add_argument("--strict", action="store_true", help="exit 1 unless every point is admissible")
+    optimize.set_defaults(run=_cmd_optimize)
     return parser
 
 

@@ -16,7 +16,17 @@ TWO_PI = 2.0 * np.pi
 
 def wrap_angle(x: np.ndarray | float) -> np.ndarray:
     """Angles [rad] mapped into (−π, π], any shape."""
-    return np.pi - np.mod(np.pi - np.asarray(x, dtype=float), TWO_PI)
+    x = np.asarray(x, dtype=float)
+    return x - TWO_PI * np.ceil((x - np.pi) / TWO_PI)
+
+
+def unwrap(path: np.ndarray, axis: int = -2) -> np.ndarray:
+    """Angles [rad] made continuous along ``axis``: every step brought into [−π, π]."""
+    path = np.asarray(path, dtype=float)
+    step = np.diff(path, axis=axis)
+    step -= TWO_PI * np.round(step / TWO_PI)
+    first = np.take(path, [0], axis=axis)
+    return np.concatenate([first, first + np.cumsum(step, axis=axis)], axis=axis)
 
 
 def pose(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
@@ -39,12 +49,12 @@ def inverse(T: np.ndarray) -> np.ndarray:
 
 def rot_x(angle: np.ndarray | float) -> np.ndarray:
     """Rotations about x ``(..., 3, 3)`` for angles ``(...)`` [rad]."""
-    return Rotation.from_euler("x", np.ravel(angle)).as_matrix().reshape(np.shape(angle) + (3, 3))
+    return Rotation.from_euler("x", np.ravel(angle)[:, None]).as_matrix().reshape(np.shape(angle) + (3, 3))
 
 
 def rot_z(angle: np.ndarray | float) -> np.ndarray:
     """Rotations about z ``(..., 3, 3)`` for angles ``(...)`` [rad]."""
-    return Rotation.from_euler("z", np.ravel(angle)).as_matrix().reshape(np.shape(angle) + (3, 3))
+    return Rotation.from_euler("z", np.ravel(angle)[:, None]).as_matrix().reshape(np.shape(angle) + (3, 3))
 
 
 def abc_to_matrix(abc: np.ndarray) -> np.ndarray:

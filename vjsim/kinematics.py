@@ -17,6 +17,7 @@ in chunks so that intermediates stay small.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -117,17 +118,20 @@ def wrist_centre(p: OpwParameters, T: np.ndarray) -> np.ndarray:
 
 
 def _arm(p: OpwParameters, centre: np.ndarray, slot: np.ndarray):
-    """θ1, θ2, θ3 [rad] and the virtual joint v [m] of arm slots ``slot`` (0..3) for wrist centres.
+    """θ1, θ2, θ3 [rad], v, reach excess and axis excess [m] of arm slots ``slot`` (0..3).
 
     ``centre`` ``(..., 3)``, ``slot`` broadcastable to ``(...)``. v is the smallest-magnitude
     forearm change for which the triangle shoulder–elbow–wrist closes: κ' = clip(κ, |s − c2|,
     s + c2). Where the wrist centre is closer to axis 1 than |b| no v reaches it; there the arm
     plane touches the centre's circle tangentially and the remaining distance is added to |v|.
+    The two excesses are signed and continuous (> 0 outside, ≤ 0 inside, see
+    :class:`VirtualSolution`); the objective smooths them.
     """
     cx, cy, cz = centre[..., 0], centre[..., 1], centre[..., 2]
     radius2 = cx * cx + cy * cy
     r = np.sqrt(np.maximum(radius2 - p.b * p.b, 0.0))
-    deficit = np.maximum(abs(p.b) - np.sqrt(radius2), 0.0)
+    axis_excess = abs(p.b) - np.sqrt(radius2)
+    deficit = np.maximum(axis_excess, 0.0)
     back = slot >= 2
     toward = np.arctan2(cy, cx)
     plane = np.arctan2(p.b, r)
@@ -137,6 +141,7 @@ def _arm(p: OpwParameters, centre: np.ndarray, slot: np.ndarray):
     s = np.hypot(h, dz)
     kappa = p.forearm
     k = np.clip(kappa, np.abs(s - p.c2), s + p.c2)
+    reach_excess = np.maximum(np.abs(s - p.c2) - kappa, kappa - s - p.c2)
     v = k - kappa
     v = v + np.where(v > 0.0, deficit, -deficit)
     den_a = 2.0 * s * p.c2
@@ -152,7 +157,7 @@ def _arm(p: OpwParameters, centre: np.ndarray, slot: np.ndarray):
     lean = np.arctan2(h, dz)
     theta2 = -elbow * alpha + np.where(back, -lean, lean)
     theta3 = elbow * beta - p.forearm_angle
-    return theta1, theta2, theta3, v
+    return theta1, theta2, theta3, v, reach_excess, axis_excess
 
 
 def _wrist(R: np.ndarray, theta1: np.ndarray, theta23: np.ndarray) -> np.ndarray:
@@ -189,18 +194,18 @@ def _flip(wrist: np.ndarray) -> np.ndarray:
 
 
 def _solve(p: OpwParameters, T: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Virtual-robot joint values ``(..., 6)`` and v ``(...)`` of poses ``(..., 4, 4)`` in slots ``config``."""
+    """:class:`VirtualSolution` fields of poses ``(..., 4, 4)`` in slots ``config``."""
     config = np.asarray(config)
-    t1, t2, t3, v = _arm(p, wrist_centre(p, T), config % 4)
+    t1, t2, t3, v, reach, axis = _arm(p, wrist_centre(p, T), config % 4)
     wrist = _wrist(T[..., :3, :3], t1, t2 + t3)
     wrist = np.where((config >= 4)[..., None], _flip(wrist), wrist)
     theta = np.concatenate([np.stack([t1, t2, t3], axis=-1), wrist], axis=-1)
-    return _to_joint(p, theta), v
+    return _to_joint(p, theta), v, reach, axis
 
 
 def _solve_all(p: OpwParameters, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All eight slots at once: joint values ``(n, 8, 6)`` and v ``(n, 8)`` for poses ``(n, 4, 4)``."""
-    t1, t2, t3, v = _arm(p, wrist_centre(p, T)[:, None, :], np.arange(4))  # (n, 4)
+    t1, t2, t3, v, _, _ = _arm(p, wrist_centre(p, T)[:, None, :], np.arange(4))  # (n, 4)
     arm = np.stack([t1, t2, t3], axis=-1)
     wrist = _wrist(T[:, None, :3, :3], t1, t2 + t3)
     theta = np.concatenate([np.concatenate([arm, wrist], -1), np.concatenate([arm, _flip(wrist)], -1)], axis=1)
@@ -224,6 +229,28 @@ def _chunked(fn, T: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, ...]:
     return tuple(o.reshape(batch + o.shape[1:]) for o in out)
 
 
+class VirtualSolution(NamedTuple):
+    """The virtual robot's backward transform in one slot; batch shape ``(...)``.
+
+    q: joint values ``(..., 6)`` [rad] in (−π, π]. v: the virtual joint [m]. reach_excess [m]:
+    how far the forearm length κ lies outside the interval [|s − c2|, s + c2] that closes the arm
+    triangle (s: shoulder–wrist-centre distance), negative inside: minus the distance to the
+    nearer end. axis_excess [m]: |b| minus the wrist centre's distance from axis 1 (> 0 only
+    inside the unreachable cylinder, Puma 560). Both excesses are continuous in the pose.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    reach_excess: np.ndarray
+    axis_excess: np.ndarray
+
+
+def inverse_virtual_detail(p: OpwParameters, T: np.ndarray, config: int | np.ndarray) -> VirtualSolution:
+    """:func:`inverse_virtual` with the signed reach measures the objective smooths."""
+    T = np.asarray(T, dtype=float)
+    return VirtualSolution(*_chunked(lambda chunk, slots: _solve(p, chunk, slots), T, np.asarray(config)))
+
+
 def inverse_virtual(p: OpwParameters, T: np.ndarray, config: int | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The virtual robot's backward transform in one configuration.
 
@@ -234,8 +261,8 @@ def inverse_virtual(p: OpwParameters, T: np.ndarray, config: int | np.ndarray) -
     T, except where the wrist centre is closer to axis 1 than |b|, which no forearm length
     reaches (there q is the nearest pose and |v| includes the remaining distance). Never NaN.
     """
-    T = np.asarray(T, dtype=float)
-    return _chunked(lambda chunk, slots: _solve(p, chunk, slots), T, np.asarray(config))
+    solution = inverse_virtual_detail(p, T, config)
+    return solution.q, solution.v
 
 
 def inverse(p: OpwParameters, T: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import kinematics
 from .errors import InputError
-from .geometry import TWO_PI, rotation_angle_between, wrap_angle
+from .geometry import TWO_PI, rotation_angle_between, unwrap, wrap_angle
 from .kinematics import OpwParameters
 
 _BRANCHES = np.arange(-2, 3) * TWO_PI  # 2π-equivalents tried for each joint value
@@ -60,14 +60,21 @@ class Robot:
     # -- joint limits -----------------------------------------------------------------------
     def limit_violation(self, q: np.ndarray) -> np.ndarray:
         """Per-joint distance [rad] ``(..., 6)`` from ``q`` to its range, over 2π-equivalents; 0 inside."""
-        x = np.asarray(q, dtype=float)[..., None] + _BRANCHES
-        lo, hi = self.lower[:, None], self.upper[:, None]
-        return np.min(np.maximum(np.maximum(lo - x, x - hi), 0.0), axis=-1)
+        return np.maximum(-self.best_branch_margin(q), 0.0)
 
     def limit_margin(self, q: np.ndarray) -> np.ndarray:
         """Signed distance [rad] ``(..., 6)`` to the nearer limit: > 0 inside, < 0 outside (as given, no 2π shift)."""
         q = np.asarray(q, dtype=float)
         return np.minimum(q - self.lower, self.upper - q)
+
+    def best_branch_margin(self, q: np.ndarray) -> np.ndarray:
+        """Signed margin [rad] ``(..., 6)`` of each joint on its best 2π-equivalent: −violation outside.
+
+        With c the range centre and h its half-width, the equivalent nearest to c is
+        c + wrap(q − c), whose margin is h − |wrap(q − c)|; no other equivalent does better.
+        """
+        centre = 0.5 * (self.lower + self.upper)
+        return 0.5 * (self.upper - self.lower) - np.abs(wrap_angle(np.asarray(q, dtype=float) - centre))
 
     def branch_path(self, q: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         """Commandable joint values along a path: continuous, each joint on its best 2π branch.
@@ -78,14 +85,14 @@ class Robot:
         spans more than a turn) go to the shift closest to ``reference`` ``(..., 6)`` at the first
         sample, or to the largest margin. Returns ``(..., n, 6)``.
         """
-        path = np.unwrap(np.asarray(q, dtype=float), axis=-2)
-        shifted = path[..., None] + _BRANCHES  # (..., n, 6, B)
-        lo, hi = self.lower[:, None], self.upper[:, None]
-        worst = np.min(np.minimum(shifted - lo, hi - shifted), axis=-3)  # (..., 6, B)
+        path = unwrap(q, axis=-2)
+        low, high = path.min(axis=-2)[..., None] + _BRANCHES, path.max(axis=-2)[..., None] + _BRANCHES  # (..., 6, B)
+        worst = np.minimum(low - self.lower[:, None], self.upper[:, None] - high)
         if reference is None:
             preference = worst
         else:
-            preference = -np.abs(shifted[..., 0, :, :] - np.asarray(reference, dtype=float)[..., None])
+            first = path[..., 0, :, None] + _BRANCHES
+            preference = -np.abs(first - np.asarray(reference, dtype=float)[..., None])
         # branches inside the limits first (by preference), then the least violating ones
         score = np.where(worst >= 0.0, preference, worst - 1e3)
         best = np.argmax(score, axis=-1)  # (..., 6)

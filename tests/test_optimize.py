@@ -1,0 +1,131 @@
+"""The optimiser against dense brute force, α0 ≠ α1 where a long lift needs it, margins, auto config."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import vjsim
+from vjsim.lift import LiftGeometry
+from vjsim.optimize import evaluate, optimize_grid, taught_program
+from vjsim.pipeline import optimize_task
+from vjsim.program import program_to_dict
+from vjsim.task import builtin_task_path, load_task, parse_task_text
+
+STEP = np.radians(3.0)
+
+
+def _brute_force(robot, geometry, point, config):
+    """Best exact lift over a dense (α0, α1) grid: (any admissible, best margin among admissible)."""
+    a = np.arange(-np.pi, np.pi, STEP)
+    A0, A1 = (m.ravel() for m in np.meshgrid(a, a, indexing="ij"))
+    result = evaluate(robot, geometry, np.full(len(A0), point), A0, A1, config)
+    margin = np.where(result.admissible, result.margin, -np.inf)
+    return result.admissible.any(), margin.max()
+
+
+def _small(name, count, pitch, height, **replace):
+    text = load_task(builtin_task_path(name))
+    task = dataclasses.replace(text, count=count, pitch=pitch, lift_height=height, **replace)
+    return task, vjsim.load_robot(task.robot), LiftGeometry.from_task(task)
+
+
+@pytest.mark.parametrize(
+    "name,count,pitch,height",
+    [("paper_box", (3, 3), (0.24, 0.24), 0.1), ("paper_box", (2, 3), (0.3, 0.2), 0.5), ("kr6_box", (3, 3), (0.24, 0.24), 0.3)],
+)
+def test_finds_every_point_that_brute_force_finds(name, count, pitch, height):
+    task, robot, geometry = _small(name, count, pitch, height)
+    solution = optimize_grid(robot, geometry, task.config, task.lift_alpha)
+    found_any = False
+    for point in range(task.n_points):
+        admissible, margin = _brute_force(robot, geometry, point, task.config)
+        found_any |= admissible
+        if admissible:
+            assert solution.result.admissible[point], point
+            # a local search from the best start: at least as good as the 3° grid, give or take its resolution
+            assert solution.result.margin[point] >= margin - np.radians(0.1), point
+    assert found_any and not solution.result.admissible.all() or task.n_points == solution.result.admissible.sum()
+
+
+def _pinned_wrist_robot():
+    """paper6r with A6 pinned to ±5° and the other joints free: the tool may hardly turn."""
+    base = vjsim.load_robot("paper6r")
+    return dataclasses.replace(base, lower=np.r_[np.full(5, -np.pi), np.radians(-5.0)], upper=np.r_[np.full(5, np.pi), np.radians(5.0)])
+
+
+def test_long_sideways_lift_needs_alpha0_neq_alpha1():
+    """A lift along the base y axis sweeps θ1; with A6 pinned the tool must turn during the lift."""
+    text = """robot = "paper6r"
+[tool]
+xyz = [150.0, 0.0, 100.0]
+[box]
+xyz = [250.0, -150.0, 0.0]
+abc = [0.0, 0.0, 90.0]
+count = [3, 3]
+pitch = [50.0, 50.0]
+[lift]
+height = 200.0
+"""
+    task = parse_task_text(text, "sideways.toml")
+    robot = _pinned_wrist_robot()
+    geometry = LiftGeometry.from_task(task)
+    solution = optimize_grid(robot, geometry, 0, 0.0)
+    a = np.radians(np.arange(-180.0, 180.0, 1.0))
+    constant = evaluate(robot, geometry, np.repeat(np.arange(9), len(a)), np.tile(a, 9), np.tile(a, 9), 0)
+    assert not constant.admissible.any()  # no constant α works at any point
+    assert solution.result.admissible.sum() >= 3
+    ok = solution.result.admissible
+    assert np.all(np.abs(solution.alpha1[ok] - solution.alpha0[ok]) > np.radians(5.0))
+    for point in range(9):
+        admissible, _ = _brute_force(robot, geometry, point, 0)
+        assert solution.result.admissible[point] or not admissible
+
+
+def test_paper_task_improves_and_beats_coarse_sampling():
+    task = load_task(builtin_task_path("paper_box"))
+    robot = vjsim.load_robot(task.robot)
+    geometry = LiftGeometry.from_task(task)
+    before = taught_program(robot, geometry, task.config, task.lift_alpha)
+    solution = optimize_grid(robot, geometry, task.config, task.lift_alpha)
+    assert before.result.admissible.sum() == 170
+    assert solution.result.admissible.sum() == 559
+    # RoboDK-style: constant α in 20° steps
+    a = np.radians(np.arange(-180.0, 180.0, 20.0))
+    P = task.n_points
+    coarse = evaluate(robot, geometry, np.repeat(np.arange(P), len(a)), np.tile(a, P), np.tile(a, P), 0)
+    coarse_margin = np.where(coarse.admissible, coarse.margin, -np.inf).reshape(P, len(a)).max(axis=1)
+    coarse_ok = np.isfinite(coarse_margin)
+    assert np.all(solution.result.admissible[coarse_ok])
+    assert np.all(solution.result.margin[coarse_ok] >= coarse_margin[coarse_ok] - 1e-12)
+    assert solution.result.admissible.sum() >= coarse_ok.sum()
+    assert solution.result.margin[coarse_ok].mean() > coarse_margin[coarse_ok].mean() + np.radians(1.0)
+    # inadmissible points keep the best compromise and record it
+    bad = ~solution.result.admissible
+    assert np.all((solution.result.slack[bad] > 0) | (solution.result.violation[bad] > 0) | (solution.result.jump[bad] > np.radians(45)))
+
+
+def test_auto_config_is_at_least_as_good_as_each_slot():
+    task, robot, geometry = _small("kr6_box", (2, 3), (0.25, 0.2), 0.2)
+    auto = optimize_grid(robot, geometry, None, 0.0)
+    for slot in (0, 1, 4):
+        single = optimize_grid(robot, geometry, slot, 0.0)
+        assert auto.result.admissible.sum() >= single.result.admissible.sum()
+    assert set(np.unique(auto.config)) <= set(range(8))
+    assert np.all(robot.configuration(auto.result.q[auto.result.admissible][:, 0]) == auto.config[auto.result.admissible])
+
+
+def test_program_is_deterministic_and_consistent():
+    task, robot, geometry = _small("paper_box", (4, 4), (0.12, 0.12), 0.1)
+    a = program_to_dict(optimize_task(task).program)
+    b = program_to_dict(optimize_task(task).program)
+    assert a == b
+    for point in optimize_task(task).program.points:
+        # the commanded joints reproduce the TCP poses, are continuous and in the limits
+        T = robot.fk(point.q) @ task.T_flange_tcp
+        if point.admissible:
+            assert np.abs(T - point.poses).max() < 1e-9
+            assert np.all(point.q >= robot.lower) and np.all(point.q <= robot.upper)
+            assert np.abs(np.diff(point.q, axis=0)).max() < np.radians(45)
+            assert np.all(robot.configuration(point.q) == point.config)
+            assert point.margin >= 0 and point.slack == 0 and point.limit_violation == 0

@@ -1,0 +1,131 @@
+"""Lift geometry and the exact (unsmoothed) evaluation of lifts.
+
+The TCP frame of lift sample i at grid point P_kl is
+``F_i = (R_C·Rx(180°)·Rz(α0 + λ_i (α1 − α0)), P_kl + λ_i Δz z_C)`` with λ_i = i/N: the tool z axis
+points into the box and at α = 0 the tool x axis is the box's x axis. A lift is *admissible*
+when at every sample the virtual joint is 0, every joint lies inside its limits on one
+continuous 2π branch, and no joint moves more than :data:`MAX_SAMPLE_STEP` between samples (the
+configuration is the same by construction: every sample is solved in the same slot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .geometry import inverse, rot_x
+from .kinematics import VirtualSolution, inverse_virtual_detail
+from .robots import Robot
+from .task import Task
+
+MAX_SAMPLE_STEP = np.radians(45.0)
+"""Largest joint change [rad] between two lift samples that is not a jump (wrist flip)."""
+
+
+@dataclass(frozen=True)
+class LiftGeometry:
+    """Everything about a task's lifts that does not depend on α.
+
+    ``points`` ``(P, 3)`` grid points P_kl in the base frame [m]; ``lam`` ``(S,)`` λ_i;
+    ``R_down`` ``(3, 3)`` = R_C·Rx(180°); ``up`` ``(3,)`` box normal z_C; ``height`` Δz [m];
+    ``T_tcp_flange`` ``(4, 4)``.
+    """
+
+    points: np.ndarray
+    lam: np.ndarray
+    R_down: np.ndarray
+    up: np.ndarray
+    height: float
+    T_tcp_flange: np.ndarray
+
+    @classmethod
+    def from_task(cls, task: Task) -> LiftGeometry:
+        C = task.T_base_box
+        idx = task.grid_indices()
+        local = np.zeros((len(idx), 4))
+        local[:, 0] = idx[:, 0] * task.pitch[0]
+        local[:, 1] = idx[:, 1] * task.pitch[1]
+        local[:, 3] = 1.0
+        points = (local @ C.T)[:, :3]
+        return cls(
+            points=points,
+            lam=np.arange(task.lift_steps + 1) / task.lift_steps,
+            R_down=C[:3, :3] @ rot_x(np.pi),
+            up=C[:3, 2].copy(),
+            height=task.lift_height,
+            T_tcp_flange=inverse(task.T_flange_tcp),
+        )
+
+    def sample_alphas(self, alpha0: np.ndarray, alpha1: np.ndarray) -> np.ndarray:
+        """α at every sample ``(..., S)`` for lift end angles ``(...)`` [rad]."""
+        alpha0, alpha1 = np.asarray(alpha0, dtype=float), np.asarray(alpha1, dtype=float)
+        return alpha0[..., None] + self.lam * (alpha1 - alpha0)[..., None]
+
+    def tcp_poses(self, point: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """TCP frames ``T_base_tcp`` ``(..., S, 4, 4)`` for grid points ``point`` ``(...)`` (flat index)
+        and sample angles ``alpha`` ``(..., S)`` [rad]."""
+        return self._poses(point, alpha, np.eye(4))
+
+    def flange_poses(self, point: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """Flange poses ``T_base_flange`` ``(..., S, 4, 4)``; arguments as :meth:`tcp_poses`."""
+        return self._poses(point, alpha, self.T_tcp_flange)
+
+    def _poses(self, point: np.ndarray, alpha: np.ndarray, T_tcp_x: np.ndarray) -> np.ndarray:
+        """Poses ``F_i · T_tcp_x``: with Rz(α) = cos α·(e1e1ᵀ + e2e2ᵀ) + sin α·(e2e1ᵀ − e1e2ᵀ) + e3e3ᵀ
+        the product is cos α·K_c + sin α·K_s + K_0 plus the sample position, all 3×4 blocks."""
+        alpha = np.asarray(alpha, dtype=float)
+        X, Y, Z = self.R_down[:, 0:1], self.R_down[:, 1:2], self.R_down[:, 2:3]
+        M = T_tcp_x[:3, :]  # rows e1ᵀM, e2ᵀM, e3ᵀM
+        K_c = X @ M[0:1] + Y @ M[1:2]
+        K_s = Y @ M[0:1] - X @ M[1:2]
+        K_0 = Z @ M[2:3]
+        basis = np.stack([np.cos(alpha), np.sin(alpha), np.ones_like(alpha)], axis=-1)
+        T = np.zeros(alpha.shape + (4, 4))
+        T[..., :3, :] = (basis @ np.stack([K_c, K_s, K_0]).reshape(3, 12)).reshape(alpha.shape + (3, 4))
+        T[..., :3, 3] += self.points[np.asarray(point)][..., None, :] + (self.lam * self.height)[:, None] * self.up
+        T[..., 3, 3] = 1.0
+        return T
+
+
+class LiftResult(NamedTuple):
+    """Exact evaluation of lifts, batch shape ``(B,)``, S samples each.
+
+    ``q`` ``(B, S, 6)`` joint values to command (continuous, on their best 2π branch) [rad];
+    ``v`` ``(B, S)`` virtual joint [m]; ``admissible`` ``(B,)``; ``slack`` max |v| [m];
+    ``violation`` max joint-limit distance [rad]; ``margin`` min distance to the nearer limit
+    over samples and joints [rad] (negative when violated); ``jump`` largest joint step
+    between samples [rad].
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    admissible: np.ndarray
+    slack: np.ndarray
+    violation: np.ndarray
+    margin: np.ndarray
+    jump: np.ndarray
+
+
+def solve_samples(robot: Robot, geometry: LiftGeometry, point, alpha, config) -> VirtualSolution:
+    """Virtual-robot backward transform at every sample; shapes as :meth:`LiftGeometry.tcp_poses`."""
+    config = np.asarray(config)[..., None]
+    return inverse_virtual_detail(robot.opw, geometry.flange_poses(point, alpha), config)
+
+
+def check_lifts(robot: Robot, solution: VirtualSolution) -> LiftResult:
+    """Exact checks of lifts from their sample solutions (batch ``(B, S)``)."""
+    q = robot.branch_path(solution.q)
+    margin = robot.limit_margin(q).min(axis=(-1, -2))
+    violation = np.maximum(-margin, 0.0)
+    steps = np.abs(np.diff(q, axis=-2))
+    jump = steps.max(axis=(-1, -2)) if steps.size else np.zeros(q.shape[:-2])
+    slack = np.abs(solution.v).max(axis=-1)
+    admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP)
+    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump)
+
+
+def evaluate_lifts(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config) -> LiftResult:
+    """Exact checks of lifts at grid points ``point`` ``(B,)`` with end angles ``(B,)`` [rad] in slots ``config``."""
+    return check_lifts(robot, solve_samples(robot, geometry, point, geometry.sample_alphas(alpha0, alpha1), config))

@@ -1,0 +1,314 @@
+"""Per-grid-point optimisation of the lift end angles (α0, α1), batched over the whole grid.
+
+Three stages, each vectorised over all grid points (and, for ``config = "auto"``, run per slot):
+
+1. **Sweep.** Every point is evaluated exactly with constant α on a grid of
+   :attr:`OptimizerOptions.sweep_step` around the taught α, together with the smoothed
+   objective f of :mod:`vjsim.objective`; points without an admissible sample are swept again
+   at :attr:`OptimizerOptions.fine_step`. This is the global start: it sees every basin wider
+   than the fine step (f alone can mislead here: beyond the reach the virtual arm is stretched
+   and frozen, so a small limit violation of that frozen arm can hide a narrow window).
+2. **Feasibility (Newton).** Points with no admissible constant α run a damped Newton method on
+   f over (α0, α1) from the best few sweep minima. The Hessian is exact up to the central
+   differences of the per-sample costs (f is a sum of functions of one angle each), so each
+   iterate costs three batched evaluations, and α0 ≠ α1 comes out where a long lift needs it.
+3. **Margin.** Among admissible choices, a batched pattern search maximises the lift's
+   joint-limit margin (min over samples and joints of the distance to the nearer limit),
+   moving only through admissible lifts. This answers the paper's open question "optimal, not
+   just admissible" with a measure an integrator can read in degrees.
+
+Points that stay inadmissible keep the best compromise: the smallest slack (max |v|), then
+the smallest limit violation; its α shows the direction towards feasibility.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import wrap_angle
+from .lift import MAX_SAMPLE_STEP, LiftGeometry, LiftResult, check_lifts, solve_samples
+from .objective import lift_derivatives, sample_cost
+from .robots import Robot
+
+_BLOCK = 2048  # lifts per evaluation block: keeps temporaries small and reused
+_PATTERN = np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], dtype=float)  # common and differential modes
+
+
+@dataclass(frozen=True)
+class OptimizerOptions:
+    """Knobs of the optimiser; angles [rad]."""
+
+    sweep_step: float = np.radians(10.0)  # constant-α sweep for every point
+    fine_step: float = np.radians(2.0)  # second sweep for points the first finds no admissible α for
+    max_turn: float = np.radians(90.0)  # largest α1 − α0 that the sweep's look-up tables consider
+    starts: int = 3  # Newton starts per point (lowest sweep minima)
+    newton_iterations: int = 40
+    max_newton_step: float = np.radians(30.0)
+    margin_tolerance: float = np.radians(0.05)  # pattern-search step at which to stop
+
+
+@dataclass(frozen=True)
+class GridSolution:
+    """The chosen lift per grid point, batch ``(P,)``: slot, end angles [rad] and exact checks."""
+
+    config: np.ndarray
+    alpha0: np.ndarray
+    alpha1: np.ndarray
+    result: LiftResult
+
+
+def _concat_results(parts: list[LiftResult]) -> LiftResult:
+    return LiftResult(*(np.concatenate(fields) for fields in zip(*parts)))
+
+
+def evaluate(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config, with_cost: bool = False):
+    """Exact lift checks (and optionally f) for lifts ``(B,)``, evaluated in blocks.
+
+    Returns a :class:`LiftResult`, or ``(LiftResult, f (B,))`` with ``with_cost``.
+    """
+    point, alpha0, alpha1, config = np.broadcast_arrays(*(np.asarray(x) for x in (point, alpha0, alpha1, config)))
+    results, costs = [], []
+    for i in range(0, max(len(point), 1), _BLOCK):
+        block = slice(i, i + _BLOCK)
+        solution = solve_samples(robot, geometry, point[block], geometry.sample_alphas(alpha0[block], alpha1[block]), config[block])
+        results.append(check_lifts(robot, solution))
+        if with_cost:
+            costs.append(sample_cost(robot, solution).sum(axis=-1))
+    result = _concat_results(results)
+    return (result, np.concatenate(costs)) if with_cost else result
+
+
+def _cost_function(robot: Robot, geometry: LiftGeometry, point, config):
+    def cost(alpha: np.ndarray) -> np.ndarray:
+        out = np.empty(alpha.shape)
+        for i in range(0, len(alpha), _BLOCK):
+            block = slice(i, i + _BLOCK)
+            solution = solve_samples(robot, geometry, point[block], alpha[block], config[block])
+            out[block] = sample_cost(robot, solution)
+        return out
+
+    return cost
+
+
+def newton(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config, options: OptimizerOptions):
+    """Damped (Levenberg–Marquardt) Newton minimisation of f over (α0, α1) for lifts ``(B,)``.
+
+    Stops per lift when f = 0 (every sample ε inside its bounds), when the step falls below
+    1e-9 rad, or after ``options.newton_iterations``. Returns the end angles ``(B,)``, ``(B,)``.
+    """
+    x = np.stack([alpha0, alpha1], axis=-1).astype(float)
+    mu = np.full(len(x), 1e-6)
+    active = np.ones(len(x), bool)
+    for _ in range(options.newton_iterations):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        cost = _cost_function(robot, geometry, point[idx], config[idx])
+        f, grad, hess = lift_derivatives(cost, geometry.lam, x[idx, 0], x[idx, 1])
+        done = f <= 0.0
+        # LM step: (H + μ·(|λ_min| + 1)·I) d = −g, clipped to a trust length
+        lam_min = np.minimum(np.linalg.eigvalsh(hess)[:, 0], 0.0)
+        shift = -lam_min + mu[idx] * (1.0 + np.abs(hess).max(axis=(1, 2)))
+        step = -np.linalg.solve(hess + shift[:, None, None] * np.eye(2), grad[..., None])[..., 0]
+        length = np.linalg.norm(step, axis=-1)
+        step *= np.minimum(1.0, options.max_newton_step / np.maximum(length, 1e-300))[:, None]
+        trial = x[idx] + step
+        f_trial = cost(geometry.sample_alphas(trial[:, 0], trial[:, 1])).sum(axis=-1)
+        better = (f_trial < f) & ~done
+        x[idx[better]] = trial[better]
+        mu[idx] = np.where(better, mu[idx] / 4.0, mu[idx] * 8.0)
+        active[idx] = ~done & ~(np.minimum(length, options.max_newton_step) < 1e-9) & (mu[idx] < 1e8)
+    return wrap_angle(x[:, 0]), wrap_angle(x[:, 0]) + (x[:, 1] - x[:, 0])
+
+
+def _reach_score(result: LiftResult) -> np.ndarray:
+    """Signed joint-limit margin of lifts that the arm reaches without a jump; −inf otherwise."""
+    return np.where((result.slack == 0.0) & (result.jump <= MAX_SAMPLE_STEP), result.margin, -np.inf)
+
+
+def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: LiftResult, options: OptimizerOptions):
+    """Batched pattern search raising the signed margin of lifts ``(B,)``; returns angles and result.
+
+    Moves only between reachable, jump-free lifts, so a lift that violates a joint limit is
+    pushed into the limits (its margin is minus the violation), and an admissible one away from
+    them. Directions: common (α0 and α1 together) and differential modes; the step starts at
+    half the sweep spacing and halves until ``options.margin_tolerance``.
+    """
+    x = np.stack([alpha0, alpha1], axis=-1).astype(float)
+    best = result
+    score = _reach_score(result)
+    step = np.where(np.isfinite(score), options.sweep_step / 2.0, 0.0)
+    n = len(_PATTERN)
+    while True:
+        idx = np.flatnonzero(step >= options.margin_tolerance)
+        if idx.size == 0:
+            break
+        trial = x[idx, None, :] + step[idx, None, None] * _PATTERN  # (b, n, 2)
+        res = evaluate(robot, geometry, np.repeat(point[idx], n), trial[..., 0].ravel(), trial[..., 1].ravel(), np.repeat(config[idx], n))
+        trial_score = _reach_score(res).reshape(-1, n)
+        choice = np.argmax(trial_score, axis=1)
+        top = trial_score[np.arange(len(idx)), choice]
+        improve = top > score[idx] + 1e-12
+        moved = idx[improve]
+        x[moved] = trial[improve, choice[improve]]
+        score[moved] = top[improve]
+        best = _replace(best, moved, res, np.flatnonzero(improve) * n + choice[improve])
+        step[idx[~improve]] /= 2.0
+    return x[:, 0], x[:, 1], best
+
+
+def _take(result: LiftResult, rows) -> LiftResult:
+    """The lifts ``rows`` of ``result``."""
+    return LiftResult(*(field[rows] for field in result))
+
+
+def _merge(chosen: GridSolution | None, candidate: GridSolution) -> GridSolution:
+    """Per point, the better of two solutions (see :func:`_better`)."""
+    if chosen is None:
+        return candidate
+    win = _better(chosen.result, candidate.result)
+    rows = np.flatnonzero(win)
+    return GridSolution(
+        np.where(win, candidate.config, chosen.config),
+        np.where(win, candidate.alpha0, chosen.alpha0),
+        np.where(win, candidate.alpha1, chosen.alpha1),
+        _replace(chosen.result, rows, candidate.result, rows),
+    )
+
+
+def _replace(target: LiftResult, where: np.ndarray, source: LiftResult, rows: np.ndarray) -> LiftResult:
+    """``target`` with entries ``where`` replaced by ``source`` rows ``rows``."""
+    fields = []
+    for t, s in zip(target, source):
+        t = t.copy()
+        t[where] = s[rows]
+        fields.append(t)
+    return LiftResult(*fields)
+
+
+def _better(a: LiftResult, b: LiftResult) -> np.ndarray:
+    """Where lift ``b`` beats lift ``a``: admissible first, then margin; else slack, then violation."""
+    both = a.admissible & b.admissible
+    neither = ~a.admissible & ~b.admissible
+    compromise = (b.slack < a.slack) | ((b.slack == a.slack) & (b.violation < a.violation))
+    return np.where(both, b.margin > a.margin, np.where(neither, compromise, b.admissible))
+
+
+def _sweep(robot, geometry, points, alpha_taught, step, config):
+    """Constant-α lifts on a circular grid of spacing ~``step`` that holds the taught α.
+
+    Returns the grid ``(n,)``, the exact results ``(len(points)·n,)`` point-major, f
+    ``(len(points), n)``, and per-sample tables ``(len(points), n, S)``: whether the sample is
+    reached (v = 0) and its signed joint-limit margin on each joint's best 2π branch.
+    """
+    n = max(int(round(2 * np.pi / step)), 1)
+    grid = alpha_taught + (np.arange(n) - n // 2) * (2 * np.pi / n)
+    alpha = np.tile(grid, len(points))
+    lifts = np.repeat(points, n)
+    results, costs, reached, margins = [], [], [], []
+    for i in range(0, max(len(lifts), 1), _BLOCK):
+        block = slice(i, i + _BLOCK)
+        solution = solve_samples(robot, geometry, lifts[block], geometry.sample_alphas(alpha[block], alpha[block]), config)
+        results.append(check_lifts(robot, solution))
+        costs.append(sample_cost(robot, solution).sum(axis=-1))
+        reached.append(solution.v == 0.0)
+        margins.append(robot.best_branch_margin(solution.q).min(axis=-1))
+    shape = (len(points), n, len(geometry.lam))
+    tables = np.concatenate(reached).reshape(shape), np.concatenate(margins).reshape(shape)
+    return grid, _concat_results(results), np.concatenate(costs).reshape(shape[:2]), tables
+
+
+def _best_constant(grid: np.ndarray, result: LiftResult, f: np.ndarray):
+    """Per point, the best lift of a sweep: the largest margin if any is admissible, else the smallest f."""
+    P, n = f.shape
+    admissible = result.admissible.reshape(P, n)
+    margin = np.where(admissible, result.margin.reshape(P, n), -np.inf)
+    rows = np.arange(P) * n + np.where(admissible.any(axis=1), np.argmax(margin, axis=1), np.argmin(f, axis=1))
+    return grid[rows % n], _take(result, rows)
+
+
+def _best_turning(grid: np.ndarray, tables, lam: np.ndarray, max_turn: float):
+    """Per point, the best turning lift (α1 ≠ α0) estimated from the per-sample tables of a sweep.
+
+    A lift (α0, α0 + δ) with α0 on the grid and δ a multiple of the grid step up to ``max_turn``
+    is scored by looking each sample up at the grid angle nearest to its α_i: the minimum
+    sample margin where every sample is reached, −inf otherwise. Costs only table look-ups, so
+    every pair of the grid is seen; the estimate is then checked exactly by the caller.
+    Returns α0, α1 ``(P,)`` and the estimated score ``(P,)``.
+    """
+    reached, margin = tables
+    P, n, S = margin.shape
+    step = 2 * np.pi / n
+    turns = np.arange(-int(max_turn / step), int(max_turn / step) + 1)
+    turns = turns[turns != 0]
+    look = (np.arange(n)[:, None, None] + np.rint(lam * turns[:, None]).astype(int)) % n  # (n, D, S)
+    score = np.where(reached, margin, -np.inf)[:, look, np.arange(S)].min(axis=-1).reshape(P, -1)  # (P, n·D)
+    best = np.argmax(score, axis=1)
+    start, turn = np.divmod(best, len(turns))
+    return grid[start], grid[start] + turns[turn] * step, score[np.arange(P), best]
+
+
+def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_taught: float, options: OptimizerOptions) -> GridSolution:
+    """The three stages for every grid point in one slot."""
+    P = len(geometry.points)
+    points = np.arange(P)
+    # stage 1: coarse sweep of constant α for all points, a fine one where the coarse finds nothing
+    grid, sweep, f, tables = _sweep(robot, geometry, points, alpha_taught, options.sweep_step, config)
+    alpha, result = _best_constant(grid, sweep, f)
+    groups = [(points, alpha, alpha, result)]
+    # turning lifts that the tables rate above the best constant one (or that reach where it does not)
+    a0, a1, estimate = _best_turning(grid, tables, geometry.lam, options.max_turn)
+    promising = np.flatnonzero((estimate >= 0.0) & (~result.admissible | (estimate > result.margin + options.sweep_step / 4)))
+    if promising.size:
+        res = evaluate(robot, geometry, promising, a0[promising], a1[promising], config)
+        groups.append((promising, a0[promising], a1[promising], res))
+    hard = np.flatnonzero(~result.admissible)
+    if hard.size:
+        grid, sweep, f, _ = _sweep(robot, geometry, hard, alpha_taught, options.fine_step, config)
+        alpha, result = _best_constant(grid, sweep, f)
+        groups.append((hard, alpha, alpha, result))
+        hard = hard[~result.admissible]
+        f = f[~result.admissible]
+
+    # stage 2: Newton from the lowest sweep minima of f, where no constant α is admissible
+    if hard.size:
+        is_min = (f <= np.roll(f, 1, axis=1)) & (f <= np.roll(f, -1, axis=1))
+        ranked = np.argsort(np.where(is_min, f, np.inf), axis=1)[:, : options.starts]
+        starts = grid[ranked.T].ravel()  # start k of every hard point, k-major
+        start_points = np.tile(hard, ranked.shape[1])
+        a0, a1 = newton(robot, geometry, start_points, starts, starts, np.full(len(starts), config), options)
+        res = evaluate(robot, geometry, start_points, a0, a1, config)
+        for k in range(ranked.shape[1]):
+            sel = slice(k * len(hard), (k + 1) * len(hard))
+            groups.append((hard, a0[sel], a1[sel], _take(res, sel)))
+
+    # stage 3: raise the signed joint-limit margin of every reachable candidate, then keep the best per point
+    alpha0, alpha1, best = np.zeros(P), np.zeros(P), None
+    for idx, a0, a1, res in groups:
+        a0, a1, res = _maximise_margin(robot, geometry, idx, a0, a1, np.full(len(idx), config), res, options)
+        win = np.ones(len(idx), bool) if best is None else _better(_take(best, idx), res)
+        alpha0[idx[win]], alpha1[idx[win]] = a0[win], a1[win]
+        best = res if best is None else _replace(best, idx[win], res, np.flatnonzero(win))
+    return GridSolution(np.full(P, config), wrap_angle(alpha0), wrap_angle(alpha0) + (alpha1 - alpha0), best)
+
+
+def optimize_grid(robot: Robot, geometry: LiftGeometry, config: int | None, alpha_taught: float, options: OptimizerOptions | None = None) -> GridSolution:
+    """Optimise every grid point; ``config`` None tries all eight slots and keeps the best per point."""
+    options = options or OptimizerOptions()
+    chosen = None
+    for slot in range(8) if config is None else [config]:
+        chosen = _merge(chosen, optimize_config(robot, geometry, slot, alpha_taught, options))
+    return chosen
+
+
+def taught_program(robot: Robot, geometry: LiftGeometry, config: int | None, alpha_taught: float) -> GridSolution:
+    """The 'before' program: the taught α at every point (for "auto": the best slot at that α)."""
+    P = len(geometry.points)
+    alpha = np.full(P, float(alpha_taught))
+    chosen = None
+    for slot in range(8) if config is None else [config]:
+        result = evaluate(robot, geometry, np.arange(P), alpha, alpha, slot)
+        chosen = _merge(chosen, GridSolution(np.full(P, slot), alpha, alpha, result))
+    return chosen

@@ -1,0 +1,134 @@
+"""The paper's figures as PNG: workspace map, reachability before/after, orientation field.
+
+Colours as in the paper: red = wrist centre out of reach (virtual joint ≠ 0), blue = reachable
+but joint limits violated (or a joint jump along the lift), black = admissible. Axes are in mm
+in the box plane (the box frame C's x and y). Drawn with matplotlib's Agg canvas (headless,
+no pyplot state) and written atomically.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from .files import atomic_path
+from .geometry import inverse, pose, rot_z
+from .lift import LiftGeometry
+from .program import Program
+from .robots import Robot
+from .task import Task
+
+ADMISSIBLE, LIMITS, UNREACHABLE = 0, 1, 2
+COLOURS = {ADMISSIBLE: "black", LIMITS: "tab:blue", UNREACHABLE: "tab:red"}
+LABELS = {ADMISSIBLE: "admissible", LIMITS: "joint limits violated", UNREACHABLE: "wrist centre out of reach"}
+
+
+def lift_status(slack: np.ndarray, admissible: np.ndarray) -> np.ndarray:
+    """Colour code per lift: UNREACHABLE where slack > 0, else LIMITS unless admissible."""
+    return np.where(np.asarray(slack) > 0, UNREACHABLE, np.where(admissible, ADMISSIBLE, LIMITS))
+
+
+def workspace_status(robot: Robot, task: Task, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Colour code of TCP positions ``C·(u, w, 0)`` ``(...)`` [m] at the taught α and the task's slot
+    (for "auto" the best of the eight)."""
+    C = task.T_base_box
+    geometry = LiftGeometry.from_task(task)
+    positions = np.stack([u, w, np.zeros_like(u), np.ones_like(u)], axis=-1) @ C.T
+    R = geometry.R_down @ rot_z(task.lift_alpha)
+    T = pose(np.broadcast_to(R, u.shape + (3, 3)), positions[..., :3]) @ inverse(task.T_flange_tcp)
+    best = np.full(u.shape, UNREACHABLE)
+    for slot in range(8) if task.config is None else [task.config]:
+        q, v = robot.ik_virtual(T, slot)
+        within = np.all(robot.limit_violation(q) == 0.0, axis=-1)
+        best = np.minimum(best, np.where(v != 0.0, UNREACHABLE, np.where(within, ADMISSIBLE, LIMITS)))
+    return best
+
+
+def _legend(ax, codes: np.ndarray) -> None:
+    handles = [
+        Line2D([], [], marker="s", linestyle="", color=COLOURS[c], label=f"{LABELS[c]} ({int(np.sum(codes == c))})")
+        for c in (ADMISSIBLE, LIMITS, UNREACHABLE)
+    ]
+    ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    FigureCanvasAgg(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+
+
+def _box_mm(task: Task) -> tuple[np.ndarray, np.ndarray]:
+    idx = task.grid_indices()
+    return idx[:, 0] * task.pitch[0] * 1e3, idx[:, 1] * task.pitch[1] * 1e3
+
+
+def plot_workspace_map(robot: Robot, task: Task, path: Path, resolution: int = 161) -> None:
+    """workspace_map.png: TCP positions around the robot in the box plane, taught orientation and slot."""
+    base = inverse(task.T_base_box)[:3, 3]  # robot base origin in box coordinates
+    p = robot.opw
+    reach = abs(p.a1) + p.c2 + p.forearm + p.c4 + float(np.linalg.norm(task.tool_xyz))
+    u = np.linspace(base[0] - reach, base[0] + reach, resolution)
+    w = np.linspace(base[1] - reach, base[1] + reach, resolution)
+    U, W = np.meshgrid(u, w, indexing="xy")
+    codes = workspace_status(robot, task, U, W)
+    fig = Figure(figsize=(6.4, 6.0))
+    ax = fig.add_subplot()
+    cmap = ListedColormap([COLOURS[ADMISSIBLE], COLOURS[LIMITS], COLOURS[UNREACHABLE]])
+    ax.pcolormesh(u * 1e3, w * 1e3, codes, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
+    x, y = _box_mm(task)
+    ax.plot(
+        [x.min(), x.max(), x.max(), x.min(), x.min()], [y.min(), y.min(), y.max(), y.max(), y.min()],
+        color="gold", linewidth=1.5, label="box",
+    )  # fmt: skip
+    ax.plot(base[0] * 1e3, base[1] * 1e3, marker="+", color="white", markersize=12)
+    _legend(ax, codes)
+    ax.set_aspect("equal")
+    ax.set_xlabel("box x [mm]")
+    ax.set_ylabel("box y [mm]")
+    config = "auto" if task.config is None else task.config
+    ax.set_title(f"{robot.name}: workspace in the box plane (α = {np.degrees(task.lift_alpha):g}°, config {config})", fontsize=9)
+    _save(fig, path)
+
+
+def plot_reachability(task: Task, slack: np.ndarray, admissible: np.ndarray, path: Path, title: str) -> None:
+    """reachability_*.png: every grid point coloured by its lift's status (slack [m], admissible ``(P,)``)."""
+    codes = lift_status(slack, admissible)
+    x, y = _box_mm(task)
+    fig = Figure(figsize=(6.4, 6.0))
+    ax = fig.add_subplot()
+    ax.scatter(x, y, c=[COLOURS[c] for c in codes], s=max(4.0, 4000.0 / max(task.count)), marker="s")
+    _legend(ax, codes)
+    ax.set_aspect("equal")
+    ax.set_xlabel("box x [mm]")
+    ax.set_ylabel("box y [mm]")
+    ax.set_title(f"{task.name}: {title} — {int(np.sum(codes == ADMISSIBLE))} of {len(codes)} admissible", fontsize=9)
+    ax.margins(0.08)
+    _save(fig, path)
+
+
+def plot_orientation_field(program: Program, path: Path) -> None:
+    """orientation_field.png: the tool x axis at α0 (and, lighter, α1) per grid point, by status."""
+    task = program.task
+    x, y = _box_mm(task)
+    alpha = np.array([p.alpha for p in program.points])
+    codes = lift_status([p.slack for p in program.points], [p.admissible for p in program.points])
+    # tool x axis in the box frame at α: Rx(180°)·Rz(α)·e1 = (cos α, −sin α, 0)
+    length = 0.8 * min(task.pitch) * 1e3
+    fig = Figure(figsize=(6.4, 6.0))
+    ax = fig.add_subplot()
+    common = dict(angles="xy", scale_units="xy", scale=1.0, pivot="tail")
+    ax.quiver(x, y, length * np.cos(alpha[:, 1]), -length * np.sin(alpha[:, 1]), color="0.7", width=0.002, **common)
+    ax.quiver(x, y, length * np.cos(alpha[:, 0]), -length * np.sin(alpha[:, 0]), color=[COLOURS[c] for c in codes], width=0.003, **common)
+    _legend(ax, codes)
+    ax.set_aspect("equal")
+    ax.set_xlabel("box x [mm]")
+    ax.set_ylabel("box y [mm]")
+    ax.set_title(f"{task.name}: tool x axis at α0 (coloured) and α1 (grey)", fontsize=9)
+    ax.margins(0.1)
+    _save(fig, path)

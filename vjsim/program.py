@@ -1,0 +1,208 @@
+"""Programs: the optimised lift per grid point, and program.json (schema ``vjsim.program/1``, SI units).
+
+program.json is the hand-over between pipeline stages and to external tools. It is
+byte-identical for the same task (no timestamps) and is read back with full validation:
+schema, shapes, finite numbers, a known robot and a valid task, each error naming the file and
+key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .files import write_text
+from .lift import LiftGeometry
+from .optimize import GridSolution
+from .task import Task, task_from_dict
+
+SCHEMA = "vjsim.program/1"
+
+
+@dataclass(frozen=True)
+class ProgramPoint:
+    """One grid point's lift: ``poses`` ``(S, 4, 4)`` T_base_tcp [m] (sample 0 at the grid point)
+    and ``q`` ``(S, 6)`` joint values to command [rad]; ``alpha`` (α0, α1) [rad]; ``slack`` max |v| [m];
+    ``limit_violation`` and ``margin`` [rad]."""
+
+    index: tuple[int, int]
+    config: int
+    alpha: tuple[float, float]
+    admissible: bool
+    slack: float
+    limit_violation: float
+    margin: float
+    poses: np.ndarray
+    q: np.ndarray
+
+
+@dataclass(frozen=True)
+class Program:
+    """A whole unload: the task it came from and a :class:`ProgramPoint` per grid point (k-major)."""
+
+    task: Task
+    T_flange_tcp: np.ndarray
+    points: list[ProgramPoint]
+    admissible_before: int
+
+    @property
+    def robot(self) -> str:
+        return self.task.robot
+
+    @property
+    def admissible(self) -> int:
+        return sum(p.admissible for p in self.points)
+
+
+def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution) -> Program:
+    """Assemble the program from the optimiser's solution and the taught ('before') evaluation."""
+    indices = task.grid_indices()
+    alphas = geometry.sample_alphas(solution.alpha0, solution.alpha1)
+    poses = geometry.tcp_poses(np.arange(len(indices)), alphas)
+    r = solution.result
+    points = [
+        ProgramPoint(
+            index=(int(indices[i, 0]), int(indices[i, 1])),
+            config=int(solution.config[i]),
+            alpha=(float(solution.alpha0[i]), float(solution.alpha1[i])),
+            admissible=bool(r.admissible[i]),
+            slack=float(r.slack[i]),
+            limit_violation=float(r.violation[i]),
+            margin=float(r.margin[i]),
+            poses=poses[i],
+            q=r.q[i],
+        )
+        for i in range(len(indices))
+    ]
+    return Program(task, task.T_flange_tcp, points, int(before.result.admissible.sum()))
+
+
+def program_to_dict(program: Program) -> dict[str, Any]:
+    return {
+        "schema": SCHEMA,
+        "units": {"length": "m", "angle": "rad"},
+        "robot": program.robot,
+        "T_flange_tcp": program.T_flange_tcp.tolist(),
+        "task": program.task.to_dict(),
+        "points": [
+            {
+                "index": list(p.index),
+                "config": p.config,
+                "alpha": list(p.alpha),
+                "admissible": p.admissible,
+                "slack": p.slack,
+                "limit_violation": p.limit_violation,
+                "margin": p.margin,
+                "poses": p.poses.tolist(),
+                "q": p.q.tolist(),
+            }
+            for p in program.points
+        ],
+        "summary": {"points": len(program.points), "admissible": program.admissible, "admissible_before": program.admissible_before},
+    }
+
+
+def write_program(program: Program, path: str | Path) -> None:
+    """Write program.json atomically; deterministic bytes for the same program."""
+    write_text(path, json.dumps(program_to_dict(program), indent=1, allow_nan=False) + "\n")
+
+
+# -- reading ----------------------------------------------------------------------------------
+
+
+def _array(value: Any, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"expected numbers of shape {list(shape)}", source=source, key=key) from None
+    if array.shape != shape:
+        raise InputError(f"expected shape {list(shape)}, got {list(array.shape)}", source=source, key=key)
+    if not np.all(np.isfinite(array)):
+        raise InputError("non-finite number (NaN or inf)", source=source, key=key)
+    return array
+
+
+def _scalar(value: Any, source: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"expected a finite number, got {value!r}", source=source, key=key)
+    return float(value)
+
+
+def _field(data: dict, key: str, source: str, prefix: str = "") -> Any:
+    if key not in data:
+        raise InputError("missing key", source=source, key=prefix + key)
+    return data[key]
+
+
+def _reject_constant(token: str):
+    raise ValueError(f"non-finite number {token}")
+
+
+def read_program(path: str | Path) -> Program:
+    """Read and validate a program.json; raises InputError naming the file and key."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", source=source) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, expected a program.json", source=source) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise InputError(f"cannot read: {error}", source=source) from None
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except ValueError as error:
+        raise InputError(f"not valid JSON ({error})", source=source) from None
+    if not isinstance(data, dict):
+        raise InputError("expected a JSON object", source=source)
+    schema = data.get("schema")
+    if schema != SCHEMA:
+        raise InputError(f"unsupported schema {schema!r}; expected {SCHEMA!r}", source=source, key="schema")
+    task = task_from_dict(_field(data, "task", source), source)
+    if _field(data, "robot", source) != task.robot:
+        raise InputError(f"robot {data['robot']!r} differs from task.robot {task.robot!r}", source=source, key="robot")
+    T_flange_tcp = _array(_field(data, "T_flange_tcp", source), (4, 4), source, "T_flange_tcp")
+    raw_points = _field(data, "points", source)
+    if not isinstance(raw_points, list) or len(raw_points) != task.n_points:
+        raise InputError(f"expected a list of {task.n_points} points (task.box.count)", source=source, key="points")
+    S = task.lift_steps + 1
+    expected_index = task.grid_indices()
+    points = []
+    for i, raw in enumerate(raw_points):
+        key = f"points[{i}]."
+        if not isinstance(raw, dict):
+            raise InputError("expected an object", source=source, key=f"points[{i}]")
+        index = _field(raw, "index", source, key)
+        if index != expected_index[i].tolist():
+            raise InputError(f"expected grid index {expected_index[i].tolist()}, got {index!r}", source=source, key=key + "index")
+        config = _field(raw, "config", source, key)
+        if isinstance(config, bool) or config not in range(8):
+            raise InputError(f"expected an integer 0..7, got {config!r}", source=source, key=key + "config")
+        admissible = _field(raw, "admissible", source, key)
+        if not isinstance(admissible, bool):
+            raise InputError(f"expected true or false, got {admissible!r}", source=source, key=key + "admissible")
+        alpha = _array(_field(raw, "alpha", source, key), (2,), source, key + "alpha")
+        points.append(
+            ProgramPoint(
+                index=(index[0], index[1]),
+                config=config,
+                alpha=(float(alpha[0]), float(alpha[1])),
+                admissible=admissible,
+                slack=_scalar(_field(raw, "slack", source, key), source, key + "slack"),
+                limit_violation=_scalar(_field(raw, "limit_violation", source, key), source, key + "limit_violation"),
+                margin=_scalar(_field(raw, "margin", source, key), source, key + "margin"),
+                poses=_array(_field(raw, "poses", source, key), (S, 4, 4), source, key + "poses"),
+                q=_array(_field(raw, "q", source, key), (S, 6), source, key + "q"),
+            )
+        )
+    summary = _field(data, "summary", source)
+    before = summary.get("admissible_before") if isinstance(summary, dict) else None
+    if isinstance(before, bool) or not isinstance(before, int) or before < 0:
+        raise InputError(f"expected a count, got {before!r}", source=source, key="summary.admissible_before")
+    return Program(task, T_flange_tcp, points, before)

@@ -1,0 +1,275 @@
+"""Task files (TOML, version 1): strict validation, and the only place where mm/deg become m/rad.
+
+A task describes one cell: robot, tool, the grid box and the lift. ``load_task(path)`` reads and
+validates a file; ``Task.to_dict()`` is the normalised SI form embedded in program.json, and
+``task_from_dict`` reads that form back with the same rules. Every error is an
+:class:`~vjsim.errors.InputError` naming the file and the dotted key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .geometry import abc_to_matrix, pose
+from .robots import load_robot, robot_names
+
+MAX_POINTS = 1_000_000
+MAX_STEPS = 10_000
+MM, DEG = 1e-3, math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """A validated task in SI units.
+
+    ``config`` is 0..7, or None for "auto" (best configuration per grid point).
+    ``T_flange_tcp``, ``T_base_box`` ``(4, 4)`` poses [m]; ``count`` (B_x, B_y); ``pitch``
+    (D_x, D_y) [m]; ``lift_height`` Δz [m]; ``lift_steps`` N; ``lift_alpha`` taught α [rad].
+    """
+
+    name: str
+    robot: str
+    config: int | None
+    tool_xyz: tuple[float, float, float]
+    tool_abc: tuple[float, float, float]
+    box_xyz: tuple[float, float, float]
+    box_abc: tuple[float, float, float]
+    count: tuple[int, int]
+    pitch: tuple[float, float]
+    lift_height: float
+    lift_steps: int
+    lift_alpha: float
+    source: str = "<task>"
+
+    @property
+    def T_flange_tcp(self) -> np.ndarray:
+        return pose(abc_to_matrix(self.tool_abc), self.tool_xyz)
+
+    @property
+    def T_base_box(self) -> np.ndarray:
+        return pose(abc_to_matrix(self.box_abc), self.box_xyz)
+
+    @property
+    def n_points(self) -> int:
+        return self.count[0] * self.count[1]
+
+    def grid_indices(self) -> np.ndarray:
+        """Grid indices ``(B_x·B_y, 2)`` (k, l), k-major: index 1 is (0, 1)."""
+        k, l = np.meshgrid(np.arange(self.count[0]), np.arange(self.count[1]), indexing="ij")
+        return np.stack([k.ravel(), l.ravel()], axis=-1)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Normalised task in SI units (m, rad), as embedded in program.json."""
+        return {
+            "name": self.name,
+            "robot": self.robot,
+            "config": "auto" if self.config is None else self.config,
+            "tool": {"xyz": list(self.tool_xyz), "abc": list(self.tool_abc)},
+            "box": {"xyz": list(self.box_xyz), "abc": list(self.box_abc), "count": list(self.count), "pitch": list(self.pitch)},
+            "lift": {"height": self.lift_height, "steps": self.lift_steps, "alpha": self.lift_alpha},
+        }
+
+
+# -- validation -------------------------------------------------------------------------------
+
+
+class _Reader:
+    """Pops typed values out of a nested dict, naming the file and dotted key on error."""
+
+    def __init__(self, source: str, prefix: str = ""):
+        self.source = source
+        self.prefix = prefix
+
+    def fail(self, key: str, message: str) -> InputError:
+        return InputError(message, source=self.source, key=self.prefix + key)
+
+    def table(self, data: dict, key: str, required: bool = True) -> dict:
+        if key not in data:
+            if required:
+                raise self.fail(key, "missing required table")
+            return {}
+        value = data.pop(key)
+        if not isinstance(value, dict):
+            raise self.fail(key, f"expected a table, got {_kind(value)}")
+        return value
+
+    def number(self, data: dict, key: str, path: str, default: float | None = None, positive: bool = False) -> float:
+        if key not in data:
+            if default is None:
+                raise self.fail(path, "missing required key (a number)")
+            return default
+        value = data.pop(key)
+        return self._finite(value, path, positive)
+
+    def _finite(self, value: Any, path: str, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(path, f"expected a number, got {_kind(value)}")
+        if not math.isfinite(value):
+            raise self.fail(path, f"expected a finite number, got {value}")
+        if positive and value <= 0:
+            raise self.fail(path, f"expected a number > 0, got {value}")
+        return float(value)
+
+    def integer(self, data: dict, key: str, path: str, default: int | None, low: int, high: int) -> int:
+        if key not in data:
+            if default is None:
+                raise self.fail(path, "missing required key (an integer)")
+            return default
+        return self._integer(data.pop(key), path, low, high)
+
+    def _integer(self, value: Any, path: str, low: int, high: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(path, f"expected an integer {low}..{high}, got {_kind(value)}")
+        if not low <= value <= high:
+            raise self.fail(path, f"expected an integer {low}..{high}, got {value}")
+        return value
+
+    def vector(self, data: dict, key: str, path: str, n: int, default: tuple | None = None, positive: bool = False) -> tuple:
+        if key not in data:
+            if default is None:
+                raise self.fail(path, f"missing required key (an array of {n} numbers)")
+            return default
+        value = data.pop(key)
+        if not isinstance(value, list) or len(value) != n:
+            raise self.fail(path, f"expected an array of {n} numbers, got {_kind(value)}")
+        return tuple(self._finite(x, f"{path}[{i}]", positive) for i, x in enumerate(value))
+
+    def no_more(self, data: dict, prefix: str, accepted: list[str]) -> None:
+        for key in data:
+            path = f"{prefix}.{key}" if prefix else key
+            raise self.fail(path, f"unknown key; accepted here: {', '.join(accepted)}")
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, (int, float)):
+        return f"number {value}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return f"array of {len(value)}"
+    if isinstance(value, dict):
+        return "table"
+    return type(value).__name__
+
+
+def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: float, scale_angle: float, prefix: str = "") -> Task:
+    """Validate a task dict whose lengths are in units of ``scale_length`` m and angles ``scale_angle`` rad.
+
+    ``prefix`` goes before every key in error messages (``task.`` inside program.json).
+    """
+    data = dict(raw)
+    read = _Reader(source, prefix)
+    name = data.pop("name", default_name)
+    if not isinstance(name, str) or not name.strip():
+        raise read.fail("name", f"expected a non-empty string, got {_kind(name)}")
+    if "robot" not in data:
+        raise read.fail("robot", f"missing required key; available: {', '.join(robot_names())}")
+    robot = data.pop("robot")
+    if not isinstance(robot, str) or robot not in robot_names():
+        raise read.fail("robot", f"unknown robot {robot!r}; available: {', '.join(robot_names())}")
+    config_value = data.pop("config", 0)
+    if config_value == "auto":
+        config = None
+    else:
+        if isinstance(config_value, str):
+            raise read.fail("config", f'expected an integer 0..7 or "auto", got {_kind(config_value)}')
+        config = read._integer(config_value, "config", 0, 7)
+
+    tool = dict(read.table(data, "tool"))
+    tool_xyz = read.vector(tool, "xyz", "tool.xyz", 3)
+    tool_abc = read.vector(tool, "abc", "tool.abc", 3, default=(0.0, 0.0, 0.0))
+    read.no_more(tool, "tool", ["xyz", "abc"])
+
+    box = dict(read.table(data, "box"))
+    box_xyz = read.vector(box, "xyz", "box.xyz", 3)
+    box_abc = read.vector(box, "abc", "box.abc", 3, default=(0.0, 0.0, 0.0))
+    if "count" not in box:
+        raise read.fail("box.count", "missing required key (an array of 2 integers >= 1)")
+    count_value = box.pop("count")
+    if not isinstance(count_value, list) or len(count_value) != 2:
+        raise read.fail("box.count", f"expected an array of 2 integers >= 1, got {_kind(count_value)}")
+    count = tuple(read._integer(c, f"box.count[{i}]", 1, MAX_POINTS) for i, c in enumerate(count_value))
+    if count[0] * count[1] > MAX_POINTS:
+        raise read.fail("box.count", f"{count[0]} x {count[1]} = {count[0] * count[1]} points; at most {MAX_POINTS} accepted")
+    pitch = read.vector(box, "pitch", "box.pitch", 2, positive=True)
+    read.no_more(box, "box", ["xyz", "abc", "count", "pitch"])
+
+    lift = dict(read.table(data, "lift"))
+    height = read.number(lift, "height", "lift.height", positive=True)
+    steps = read.integer(lift, "steps", "lift.steps", 10, 1, MAX_STEPS)
+    alpha = read.number(lift, "alpha", "lift.alpha", 0.0)
+    read.no_more(lift, "lift", ["height", "steps", "alpha"])
+
+    read.no_more(data, "", ["name", "robot", "config", "tool", "box", "lift"])
+    L, A = scale_length, scale_angle
+    return Task(
+        name=name.strip(),
+        robot=robot,
+        config=config,
+        tool_xyz=tuple(x * L for x in tool_xyz),
+        tool_abc=tuple(x * A for x in tool_abc),
+        box_xyz=tuple(x * L for x in box_xyz),
+        box_abc=tuple(x * A for x in box_abc),
+        count=count,
+        pitch=tuple(x * L for x in pitch),
+        lift_height=height * L,
+        lift_steps=steps,
+        lift_alpha=alpha * A,
+        source=source,
+    )
+
+
+def load_task(path: str | Path) -> Task:
+    """Read and validate a task file (mm, degrees); raises InputError naming the file and key."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", source=source) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, expected a task file (.toml)", source=source) from None
+    except UnicodeDecodeError:
+        raise InputError("not UTF-8 text", source=source) from None
+    except OSError as error:
+        raise InputError(f"cannot read: {error.strerror}", source=source) from None
+    return parse_task_text(text, source, default_name=path.stem)
+
+
+def parse_task_text(text: str, source: str, default_name: str = "task") -> Task:
+    """Validate task TOML text (mm, degrees)."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise InputError(f"TOML syntax error: {error}", source=source) from None
+    return _parse(raw, source, default_name, MM, DEG)
+
+
+def task_from_dict(data: Any, source: str) -> Task:
+    """Validate a normalised SI task dict (from program.json) with the task-file rules."""
+    if not isinstance(data, dict):
+        raise InputError(f"expected a table, got {_kind(data)}", source=source, key="task")
+    return _parse(data, source, "task", 1.0, 1.0, prefix="task.")
+
+
+def builtin_task_path(name: str) -> Path:
+    """Path of an example task shipped in the package (``vjsim/tasks/NAME.toml``)."""
+    path = Path(str(resources.files("vjsim") / "tasks" / f"{name}.toml"))
+    if not path.is_file():
+        raise InputError(f"no built-in task {name!r}", key="task")
+    return path
+
+
+def robot_of(task: Task):
+    """The task's :class:`~vjsim.robots.Robot`."""
+    return load_robot(task.robot)
