@@ -43,8 +43,8 @@ def test_finds_every_point_that_brute_force_finds(name, count, pitch, height):
         found_any |= admissible
         if admissible:
             assert solution.result.admissible[point], point
-            # a local search from the best start: at least as good as the 3° grid, give or take its resolution
-            assert solution.result.margin[point] >= margin - np.radians(0.1), point
+            # as good as the dense grid, give or take the pattern search's final step (0.1°) times the slope
+            assert solution.result.margin[point] >= margin - np.radians(0.25), point
     assert found_any and not solution.result.admissible.all() or task.n_points == solution.result.admissible.sum()
 
 

@@ -23,6 +23,7 @@ the smallest limit violation; its α shows the direction towards feasibility.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,11 @@ from .objective import lift_derivatives, sample_cost
 from .robots import Robot
 
 _BLOCK = 2048  # lifts per evaluation block: keeps temporaries small and reused
-_PATTERN = np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], dtype=float)  # common and differential modes
+# pattern-search directions in (α0, α1), used in turn: common and differential modes, single ends
+_PATTERNS = (
+    np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], dtype=float),
+    np.array([[1, 0], [-1, 0], [0, 1], [0, -1]], dtype=float),
+)
 
 
 @dataclass(frozen=True)
@@ -46,7 +51,7 @@ class OptimizerOptions:
     starts: int = 3  # Newton starts per point (lowest sweep minima)
     newton_iterations: int = 40
     max_newton_step: float = np.radians(30.0)
-    margin_tolerance: float = np.radians(0.05)  # pattern-search step at which to stop
+    margin_tolerance: float = np.radians(0.1)  # pattern-search step at which to stop
 
 
 @dataclass(frozen=True)
@@ -133,19 +138,22 @@ def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: Lif
 
     Moves only between reachable, jump-free lifts, so a lift that violates a joint limit is
     pushed into the limits (its margin is minus the violation), and an admissible one away from
-    them. Directions: common (α0 and α1 together) and differential modes; the step starts at
-    half the sweep spacing and halves until ``options.margin_tolerance``.
+    them. Directions alternate between common/differential modes and single ends; the step
+    starts at a quarter of the sweep spacing and halves when both sets fail, down to
+    ``options.margin_tolerance``.
     """
     x = np.stack([alpha0, alpha1], axis=-1).astype(float)
     best = result
     score = _reach_score(result)
-    step = np.where(np.isfinite(score), options.sweep_step / 2.0, 0.0)
-    n = len(_PATTERN)
-    while True:
+    step = np.where(np.isfinite(score), options.sweep_step / 4.0, 0.0)
+    failed = np.zeros(len(x), bool)  # the other direction set failed at this step already
+    for iteration in itertools.count():
         idx = np.flatnonzero(step >= options.margin_tolerance)
         if idx.size == 0:
             break
-        trial = x[idx, None, :] + step[idx, None, None] * _PATTERN  # (b, n, 2)
+        pattern = _PATTERNS[iteration % 2]
+        n = len(pattern)
+        trial = x[idx, None, :] + step[idx, None, None] * pattern  # (b, n, 2)
         res = evaluate(robot, geometry, np.repeat(point[idx], n), trial[..., 0].ravel(), trial[..., 1].ravel(), np.repeat(config[idx], n))
         trial_score = _reach_score(res).reshape(-1, n)
         choice = np.argmax(trial_score, axis=1)
@@ -155,7 +163,10 @@ def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: Lif
         x[moved] = trial[improve, choice[improve]]
         score[moved] = top[improve]
         best = _replace(best, moved, res, np.flatnonzero(improve) * n + choice[improve])
-        step[idx[~improve]] /= 2.0
+        stuck = idx[~improve]
+        step[stuck[failed[stuck]]] /= 2.0  # both direction sets failed: refine
+        failed[moved] = False
+        failed[stuck] = ~failed[stuck]
     return x[:, 0], x[:, 1], best
 
 
