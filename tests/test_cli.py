@@ -1,6 +1,7 @@
 """End-to-end tests of the command line, run as a real subprocess."""
 
 import json
+import xml.etree.ElementTree as ET
 import subprocess
 import sys
 
@@ -77,3 +78,60 @@ def test_optimize_output_is_a_file(tmp_path):
     blocker.write_text("x")
     result = run_cli("optimize", str(task), "--out", str(blocker))
     assert result.returncode == 2 and "--out" in result.stderr and "not a directory" in result.stderr
+
+
+CLEAN_TASK = """name = "clean-cell"
+robot = "kr6r700sixx"
+[tool]
+xyz = [120.0, 0.0, 100.0]
+[box]
+xyz = [300.0, -60.0, 0.0]
+count = [2, 2]
+pitch = [60.0, 60.0]
+[lift]
+height = 100.0
+"""
+
+
+def test_run_and_validate_end_to_end(tmp_path):
+    task = tmp_path / "cell.toml"
+    task.write_text(CLEAN_TASK)
+    out = tmp_path / "run"
+    result = run_cli("run", str(task), "--out", str(out), "--no-plots")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "validation PASSED: 4 of 4 points passed" in result.stdout
+    report = json.loads((out / "report.json").read_text())
+    assert report["schema"] == "vjsim.report/1" and report["passed"] and len(report["points"]) == 4
+    junit = ET.parse(out / "junit.xml").getroot()
+    assert [c.get("name") for c in junit.iter("testcase")] == ["point (0, 0)", "point (0, 1)", "point (1, 0)", "point (1, 1)"]
+    assert not list(junit.iter("failure"))
+    # validate alone, with the scene from a task file that adds an obstacle over point (0, 0)
+    crowded = tmp_path / "crowded.toml"
+    crowded.write_text(CLEAN_TASK + "[[scene.obstacle]]\nxyz = [300.0, -60.0, 50.0]\nsize = [20.0, 20.0, 20.0]\n")
+    report_path, junit_path = tmp_path / "r" / "report.json", tmp_path / "r" / "junit.xml"
+    result = run_cli("validate", str(out / "program.json"), "--task", str(crowded), "--report", str(report_path), "--junit", str(junit_path))
+    assert result.returncode == 1 and "validation FAILED" in result.stdout and "collision" in result.stdout
+    failures = list(ET.parse(junit_path).getroot().iter("failure"))
+    assert failures and all(f.get("type") == "collision" for f in failures) and "obstacle_0" in failures[0].text
+    report = json.loads(report_path.read_text())
+    assert report["points"][0]["failures"][0]["check"] == "collision"
+
+
+def test_validate_rejects_bad_input(tmp_path):
+    task = tmp_path / "cell.toml"
+    task.write_text(CLEAN_TASK)
+    out = tmp_path / "run"
+    assert run_cli("optimize", str(task), "--out", str(out), "--no-plots").returncode == 0
+    program = out / "program.json"
+    other = tmp_path / "other.toml"
+    other.write_text(CLEAN_TASK.replace("height = 100.0", "height = 90.0"))
+    mismatch = run_cli("validate", str(program), "--task", str(other))
+    assert mismatch.returncode == 2 and "lift" in mismatch.stderr and str(other) in mismatch.stderr
+    broken = tmp_path / "broken.json"
+    broken.write_text(program.read_text()[:500])
+    corrupt = run_cli("validate", str(broken))
+    assert corrupt.returncode == 2 and "not valid JSON" in corrupt.stderr
+    assert len(corrupt.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "report.json").exists() and not (out / "report.json").exists()
+    step = run_cli("validate", str(program), "--step-mm", "0")
+    assert step.returncode == 2 and "--step-mm" in step.stderr

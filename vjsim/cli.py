@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import numpy as np
 
@@ -22,6 +23,17 @@ def _cmd_robots(args: argparse.Namespace) -> int:
 
     names = args.names or robot_names()
     robots = [load_robot(name) for name in names]
+    if args.write_mjcf:
+        from pathlib import Path
+
+        from .files import prepare_output_dir, write_text
+        from .mjcf import robot_mjcf
+
+        folder = prepare_output_dir(args.write_mjcf, "--write-mjcf")
+        for robot in robots:
+            write_text(Path(folder) / f"{robot.name}.xml", robot_mjcf(robot))
+            print(f"wrote {Path(folder) / f'{robot.name}.xml'}")
+        return EXIT_OK
     failed = 0
     for robot in robots:
         p = robot.opw
@@ -42,15 +54,9 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     return EXIT_OK if failed == 0 else EXIT_CHECK_FAILED
 
 
-def _cmd_optimize(args: argparse.Namespace) -> int:
-    from .files import prepare_output_dir
-    from .pipeline import run_optimize
-    from .task import load_task
-
-    task = load_task(args.task)
-    out_dir = prepare_output_dir(args.out)
-    outcome = run_optimize(task, out_dir, plots=not args.no_plots)
+def _print_optimize(outcome) -> None:
     program = outcome.program
+    task = program.task
     n = len(program.points)
     config = "auto" if task.config is None else task.config
     print(f"{task.name}: {task.robot}, {task.count[0]} x {task.count[1]} = {n} points, lift {task.lift_height * 1e3:g} mm in {task.lift_steps} steps, config {config}")
@@ -62,10 +68,81 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     print(f"  optimiser: {outcome.seconds:.2f} s")
     for path in outcome.files:
         print(f"  wrote {path}")
-    if args.strict and program.admissible < n:
-        print(f"  --strict: {n - program.admissible} points are not admissible")
+
+
+def _print_validate(outcome, seconds: float) -> None:
+    summary = outcome.report["summary"]
+    verdict = "PASSED" if outcome.replay.passed else "FAILED"
+    print(f"validation {verdict}: {summary['passed']} of {summary['points']} points passed, {summary['steps']} steps at {summary['step_mm']:g} mm")
+    failed = {check: count for check, count in summary["failures"].items() if count}
+    if failed:
+        print("  failures: " + ", ".join(f"{check} {count}" for check, count in failed.items()))
+    print(f"  replay: {seconds:.2f} s ({summary['steps'] / max(seconds, 1e-9):,.0f} steps/s)")
+    for path in outcome.files:
+        print(f"  wrote {path}")
+
+
+def _cmd_optimize(args: argparse.Namespace) -> int:
+    from .files import prepare_output_dir
+    from .pipeline import run_optimize
+    from .task import load_task
+
+    task = load_task(args.task)
+    out_dir = prepare_output_dir(args.out)
+    outcome = run_optimize(task, out_dir, plots=not args.no_plots)
+    _print_optimize(outcome)
+    program = outcome.program
+    if args.strict and program.admissible < len(program.points):
+        print(f"  --strict: {len(program.points) - program.admissible} points are not admissible")
         return EXIT_CHECK_FAILED
     return EXIT_OK
+
+
+def _step(args: argparse.Namespace) -> float:
+    from .errors import InputError
+
+    if not np.isfinite(args.step_mm) or args.step_mm <= 0:
+        raise InputError(f"expected a step > 0 mm, got {args.step_mm}", key="--step-mm")
+    return args.step_mm * 1e-3
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .files import prepare_output_dir
+    from .pipeline import program_with_task, run_validate
+    from .program import read_program
+    from .task import load_task
+
+    step = _step(args)
+    program = read_program(args.program)
+    if args.task:
+        program = program_with_task(program, load_task(args.task), args.task)
+    folder = Path(args.program).parent
+    report = Path(args.report) if args.report else folder / "report.json"
+    junit = Path(args.junit) if args.junit else folder / "junit.xml"
+    for path, option in ((report, "--report"), (junit, "--junit")):
+        prepare_output_dir(path.parent, option)
+    start = time.perf_counter()
+    outcome = run_validate(program, report, junit, step)
+    _print_validate(outcome, time.perf_counter() - start)
+    return EXIT_OK if outcome.replay.passed else EXIT_CHECK_FAILED
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .files import prepare_output_dir
+    from .pipeline import run_optimize, run_validate
+    from .task import load_task
+
+    step = _step(args)
+    task = load_task(args.task)
+    out_dir = prepare_output_dir(args.out)
+    optimized = run_optimize(task, out_dir, plots=not args.no_plots)
+    _print_optimize(optimized)
+    start = time.perf_counter()
+    validated = run_validate(optimized.program, out_dir / "report.json", out_dir / "junit.xml", step)
+    _print_validate(validated, time.perf_counter() - start)
+    return EXIT_OK if validated.replay.passed else EXIT_CHECK_FAILED
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -77,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     robots = sub.add_parser("robots", help="list the built-in robots and self-check their kinematics")
     robots.add_argument("names", nargs="*", help="robots to show (default: all)")
     robots.add_argument("--samples", type=int, default=1000, help="random poses per robot (default 1000)")
+    robots.add_argument("--write-mjcf", metavar="DIR", help="write the robots' MJCF models (vjsim/mjcf/ holds the shipped ones)")
     robots.set_defaults(run=_cmd_robots)
 
     optimize = sub.add_parser("optimize", help="choose alpha0/alpha1 per grid point; write program.json and plots")
@@ -85,6 +163,21 @@ def build_parser() -> argparse.ArgumentParser:
     optimize.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     optimize.add_argument("--strict", action="store_true", help="exit 1 unless every point is admissible")
     optimize.set_defaults(run=_cmd_optimize)
+
+    validate = sub.add_parser("validate", help="replay a program in MuJoCo and check every step; write report.json and junit.xml")
+    validate.add_argument("program", help="program.json")
+    validate.add_argument("--task", help="take the scene from this task file (it must match the program's robot, tool, box and lift)")
+    validate.add_argument("--report", help="report file (default: report.json next to the program)")
+    validate.add_argument("--junit", help="JUnit XML file (default: junit.xml next to the program)")
+    validate.add_argument("--step-mm", type=float, default=1.0, help="LIN interpolation step in mm (default 1)")
+    validate.set_defaults(run=_cmd_validate)
+
+    run = sub.add_parser("run", help="optimise and validate a task into one folder")
+    run.add_argument("task", help="task file (TOML)")
+    run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    run.add_argument("--step-mm", type=float, default=1.0, help="LIN interpolation step in mm (default 1)")
+    run.set_defaults(run=_cmd_run)
     return parser
 
 

@@ -63,16 +63,17 @@ class LiftGeometry:
         alpha0, alpha1 = np.asarray(alpha0, dtype=float), np.asarray(alpha1, dtype=float)
         return alpha0[..., None] + self.lam * (alpha1 - alpha0)[..., None]
 
-    def tcp_poses(self, point: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    def tcp_poses(self, point: np.ndarray, alpha: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:
         """TCP frames ``T_base_tcp`` ``(..., S, 4, 4)`` for grid points ``point`` ``(...)`` (flat index)
-        and sample angles ``alpha`` ``(..., S)`` [rad]."""
-        return self._poses(point, alpha, np.eye(4))
+        and sample angles ``alpha`` ``(..., S)`` [rad], at the lift fractions ``lam`` ``(S,)``
+        (default: the task's samples λ_i)."""
+        return self._poses(point, alpha, np.eye(4), self.lam if lam is None else lam)
 
-    def flange_poses(self, point: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    def flange_poses(self, point: np.ndarray, alpha: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:
         """Flange poses ``T_base_flange`` ``(..., S, 4, 4)``; arguments as :meth:`tcp_poses`."""
-        return self._poses(point, alpha, self.T_tcp_flange)
+        return self._poses(point, alpha, self.T_tcp_flange, self.lam if lam is None else lam)
 
-    def _poses(self, point: np.ndarray, alpha: np.ndarray, T_tcp_x: np.ndarray) -> np.ndarray:
+    def _poses(self, point: np.ndarray, alpha: np.ndarray, T_tcp_x: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """Poses ``F_i · T_tcp_x``: with Rz(α) = cos α·(e1e1ᵀ + e2e2ᵀ) + sin α·(e2e1ᵀ − e1e2ᵀ) + e3e3ᵀ
         the product is cos α·K_c + sin α·K_s + K_0 plus the sample position, all 3×4 blocks."""
         alpha = np.asarray(alpha, dtype=float)
@@ -84,7 +85,7 @@ class LiftGeometry:
         basis = np.stack([np.cos(alpha), np.sin(alpha), np.ones_like(alpha)], axis=-1)
         T = np.zeros(alpha.shape + (4, 4))
         T[..., :3, :] = (basis @ np.stack([K_c, K_s, K_0]).reshape(3, 12)).reshape(alpha.shape + (3, 4))
-        T[..., :3, 3] += self.points[np.asarray(point)][..., None, :] + (self.lam * self.height)[:, None] * self.up
+        T[..., :3, 3] += self.points[np.asarray(point)][..., None, :] + (np.asarray(lam) * self.height)[:, None] * self.up
         T[..., 3, 3] = 1.0
         return T
 

@@ -1,16 +1,21 @@
-"""The optimise stage as a function: task → program.json (+ plots), with timings for the summary."""
+"""The pipeline stages as functions: optimise (task → program.json + plots) and validate
+(program → report.json + JUnit), each returning what it wrote; the CLI prints their summaries."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+from .files import write_text
 from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
 from .program import Program, build_program, write_program
+from .replay import Replay, replay_program
+from .report import junit_xml, report_dict, write_report
 from .robots import load_robot
 from .task import Task
 
@@ -59,3 +64,38 @@ def run_optimize(task: Task, out_dir: Path, plots: bool = True) -> OptimizeOutco
         figures.plot_orientation_field(program, out_dir / PLOT_FILES[3])
         outcome.files += [out_dir / name for name in PLOT_FILES]
     return outcome
+
+
+@dataclass
+class ValidateOutcome:
+    """What the validate stage produced: the replay, the report dict and the files written."""
+
+    replay: Replay
+    report: dict
+    files: list[Path] = field(default_factory=list)
+
+
+def program_with_task(program: Program, task: Task, source: str) -> Program:
+    """The program with its scene taken from ``task``, which must describe the same robot, tool, box and lift."""
+    mine, theirs = program.task, task
+    pairs = {
+        "robot": (mine.robot, theirs.robot),
+        "tool": ((mine.tool_xyz, mine.tool_abc), (theirs.tool_xyz, theirs.tool_abc)),
+        "box": ((mine.box_xyz, mine.box_abc, mine.pitch), (theirs.box_xyz, theirs.box_abc, theirs.pitch)),
+        "box.count": (mine.count, theirs.count),
+        "lift": ((mine.lift_height, mine.lift_steps), (theirs.lift_height, theirs.lift_steps)),
+    }
+    for key, (a, b) in pairs.items():
+        same = a == b if isinstance(a, str) or key == "box.count" else np.allclose(np.hstack(a), np.hstack(b), rtol=0, atol=1e-9)
+        if not same:
+            raise InputError("does not match the program (compare the task embedded in program.json)", source=source, key=key)
+    return replace(program, task=replace(task, name=mine.name, config=mine.config, lift_alpha=mine.lift_alpha))
+
+
+def run_validate(program: Program, report_path: Path, junit_path: Path, step: float) -> ValidateOutcome:
+    """Replay the program in MuJoCo and write the report and JUnit files."""
+    replay = replay_program(program, step)
+    report = report_dict(program, replay, step)
+    write_report(report, report_path)
+    write_text(junit_path, junit_xml(report))
+    return ValidateOutcome(replay, report, [report_path, junit_path])

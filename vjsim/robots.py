@@ -26,7 +26,9 @@ class Robot:
     Attributes: ``name`` (registry key), ``title``, ``opw`` (geometry), ``lower``/``upper``
     ``(6,)`` joint limits [rad], ``max_speed`` ``(6,)`` [rad/s], ``vendor`` ("kuka" enables KRL
     status/turn), ``source`` (where the numbers come from), ``link_radius`` ``(6,)`` [m]: collision
-    capsule radius of the link moved by each joint (for the MJCF models).
+    capsule radius of the link moved by each joint (for the MJCF models), estimated from the
+    manufacturers' dimension drawings and rounded; ``home`` ``(6,)`` [rad]: the home pose
+    (upper arm up, forearm forward, tool down where the limits allow), start of every replay.
     """
 
     name: str
@@ -38,6 +40,7 @@ class Robot:
     vendor: str = "generic"
     source: str = ""
     link_radius: np.ndarray = field(default_factory=lambda: np.full(6, 0.05))
+    home: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     # -- kinematics -------------------------------------------------------------------------
     def fk(self, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
@@ -111,7 +114,7 @@ def _opw(a1, a2, b, c1, c2, c3, c4, offsets_deg, signs) -> OpwParameters:
     )  # fmt: skip
 
 
-def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, radius_mm) -> Robot:
+def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, radius_mm, home_deg) -> Robot:
     return Robot(
         name=name,
         title=title,
@@ -122,6 +125,7 @@ def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, ra
         vendor=vendor,
         source=source,
         link_radius=np.asarray(radius_mm, dtype=float) * 1e-3,
+        home=_deg(home_deg),
     )
 
 
@@ -135,7 +139,7 @@ _BUILTIN = {
         (-170, -45, -180, -180, -120, -180), (170, 180, 30, 180, 120, 180),
         (360, 300, 360, 381, 388, 615), "generic",
         "DH table of Weiss (seed paper); limits: KR 6 limits mapped into the paper's DH zero; "
-        "speeds assumed as KR 6", (60, 50, 45, 40, 35, 30),
+        "speeds assumed as KR 6", (60, 50, 45, 40, 35, 30), (0, 90, -170, 0, -100, 90),
     ),
     "kr6r700sixx": lambda: _robot(
         "kr6r700sixx", "KUKA KR 6 R700 sixx (Agilus)",
@@ -143,7 +147,7 @@ _BUILTIN = {
         (-170, -190, -120, -185, -120, -350), (170, 45, 156, 185, 120, 350),
         (360, 300, 360, 381, 388, 615), "kuka",
         "opw_kinematics makeKukaKR6_R700_sixx; limits and speeds kuka_experimental kr6r700sixx_macro.xacro",
-        (80, 60, 50, 45, 40, 30),
+        (80, 60, 50, 45, 40, 30), (0, -90, 90, 0, 90, 0),
     ),
     "kr10r1420": lambda: _robot(
         "kr10r1420", "KUKA KR 10 R1420",
@@ -151,6 +155,7 @@ _BUILTIN = {
         (-170, -185, -137, -185, -120, -350), (170, 65, 163, 185, 120, 350),
         (220, 210, 270, 381, 311, 492), "kuka",
         "kuka_experimental opw_parameters_kr10r1420.yaml and kr10r1420_macro.xacro", (120, 90, 70, 60, 50, 40),
+        (0, -90, 90, 0, 90, 0),
     ),
     "irb2400": lambda: _robot(
         "irb2400", "ABB IRB 2400/10",
@@ -158,7 +163,7 @@ _BUILTIN = {
         (-180, -100, -60, -200, -120, -400), (180, 110, 65, 200, 120, 400),
         (150, 150, 150, 360, 360, 450), "abb",
         "opw_kinematics examples; limits and speeds ros-industrial abb irb2400_macro.xacro",
-        (150, 110, 90, 70, 60, 45),
+        (150, 110, 90, 70, 60, 45), (0, 0, 0, 0, 90, 0),
     ),
     "lrmate200ic": lambda: _robot(
         "lrmate200ic", "Fanuc LR Mate 200iC",
@@ -166,7 +171,7 @@ _BUILTIN = {
         (-170, -60, -142, -190, -120, -360), (170, 140, 230, 190, 120, 360),
         (350, 350, 400, 450, 450, 720), "fanuc",
         "ros-industrial fanuc opw_parameters_lrmate200ic.yaml and lrmate200ic_macro.xacro",
-        (70, 55, 45, 40, 35, 30),
+        (70, 55, 45, 40, 35, 30), (0, 0, 0, 0, -90, 0),
     ),
     "puma560": lambda: _robot(
         "puma560", "Unimation Puma 560",
@@ -175,6 +180,7 @@ _BUILTIN = {
         (180, 180, 180, 180, 180, 180), "generic",
         "derived from the DH table of Corke's Puma560 (pedestal included), qlim from the same model; "
         "joint speeds are not published there: 180 deg/s assumed", (90, 70, 50, 40, 35, 30),
+        (0, 0, 0, 0, -90, 0),
     ),
 }
 

@@ -27,6 +27,33 @@ MM, DEG = 1e-3, math.pi / 180.0
 
 
 @dataclass(frozen=True)
+class Obstacle:
+    """A box in the cell: centre ``xyz`` [m] and KUKA ``abc`` [rad] in the robot base frame, full edge lengths ``size`` [m]."""
+
+    xyz: tuple[float, float, float]
+    abc: tuple[float, float, float]
+    size: tuple[float, float, float]
+
+    @property
+    def T_base_obstacle(self) -> np.ndarray:
+        return pose(abc_to_matrix(self.abc), self.xyz)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The simulated cell around the lifts [m, m/s]: tubes stand on the box floor with their tops
+    at the grid points; walls rise ``wall_height`` above the floor, ``wall_margin`` outside the
+    outer tubes' axes; ``speed`` is the programmed Cartesian speed of LIN motions."""
+
+    tube_radius: float = 0.006
+    tube_height: float = 0.08
+    wall_height: float = 0.06
+    wall_margin: float = 0.015
+    speed: float = 0.25
+    obstacles: tuple[Obstacle, ...] = ()
+
+
+@dataclass(frozen=True)
 class Task:
     """A validated task in SI units.
 
@@ -47,7 +74,15 @@ class Task:
     lift_height: float
     lift_steps: int
     lift_alpha: float
+    scene: Scene = Scene()
+    place_xyz: tuple[float, float, float] | None = None
+    place_abc: tuple[float, float, float] | None = None
     source: str = "<task>"
+
+    @property
+    def T_base_place(self) -> np.ndarray | None:
+        """Drop-off pose of the TCP ``(4, 4)``, or None when the task has no [place]."""
+        return None if self.place_xyz is None else pose(abc_to_matrix(self.place_abc), self.place_xyz)
 
     @property
     def T_flange_tcp(self) -> np.ndarray:
@@ -75,7 +110,15 @@ class Task:
             "tool": {"xyz": list(self.tool_xyz), "abc": list(self.tool_abc)},
             "box": {"xyz": list(self.box_xyz), "abc": list(self.box_abc), "count": list(self.count), "pitch": list(self.pitch)},
             "lift": {"height": self.lift_height, "steps": self.lift_steps, "alpha": self.lift_alpha},
-        }
+            "scene": {
+                "tube_radius": self.scene.tube_radius,
+                "tube_height": self.scene.tube_height,
+                "wall_height": self.scene.wall_height,
+                "wall_margin": self.scene.wall_margin,
+                "speed": self.scene.speed,
+                "obstacle": [{"xyz": list(o.xyz), "abc": list(o.abc), "size": list(o.size)} for o in self.scene.obstacles],
+            },
+        } | ({} if self.place_xyz is None else {"place": {"xyz": list(self.place_xyz), "abc": list(self.place_abc)}})
 
 
 # -- validation -------------------------------------------------------------------------------
@@ -210,7 +253,15 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     alpha = read.number(lift, "alpha", "lift.alpha", 0.0)
     read.no_more(lift, "lift", ["height", "steps", "alpha"])
 
-    read.no_more(data, "", ["name", "robot", "config", "tool", "box", "lift"])
+    scene = _parse_scene(read, read.table(data, "scene", required=False), scale_length, scale_angle)
+    place = dict(read.table(data, "place", required=False))
+    place_xyz = place_abc = None
+    if place or "place" in raw:
+        place_xyz = tuple(x * scale_length for x in read.vector(place, "xyz", "place.xyz", 3))
+        place_abc = tuple(x * scale_angle for x in read.vector(place, "abc", "place.abc", 3, default=(0.0, 0.0, 0.0)))
+        read.no_more(place, "place", ["xyz", "abc"])
+
+    read.no_more(data, "", ["name", "robot", "config", "tool", "box", "lift", "scene", "place"])
     L, A = scale_length, scale_angle
     return Task(
         name=name.strip(),
@@ -225,8 +276,40 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
         lift_height=height * L,
         lift_steps=steps,
         lift_alpha=alpha * A,
+        scene=scene,
+        place_xyz=place_xyz,
+        place_abc=place_abc,
         source=source,
     )
+
+
+_SCENE_KEYS = ["tube_radius", "tube_height", "wall_height", "wall_margin", "speed", "obstacle"]
+
+
+def _parse_scene(read: _Reader, table: dict, L: float, A: float) -> Scene:
+    """The optional [scene] table and its [[scene.obstacle]] array (lengths in units of L m)."""
+    table = dict(table)
+    default = Scene()
+    values = {
+        key: read.number(table, key, f"scene.{key}", getattr(default, key) / L, positive=True) * L
+        for key in ("tube_radius", "tube_height", "wall_height", "wall_margin", "speed")
+    }
+    raw_obstacles = table.pop("obstacle", [])
+    if not isinstance(raw_obstacles, list):
+        raise read.fail("scene.obstacle", f"expected an array of tables ([[scene.obstacle]]), got {_kind(raw_obstacles)}")
+    obstacles = []
+    for i, raw in enumerate(raw_obstacles):
+        key = f"scene.obstacle[{i}]"
+        if not isinstance(raw, dict):
+            raise read.fail(key, f"expected a table, got {_kind(raw)}")
+        raw = dict(raw)
+        xyz = read.vector(raw, "xyz", f"{key}.xyz", 3)
+        abc = read.vector(raw, "abc", f"{key}.abc", 3, default=(0.0, 0.0, 0.0))
+        size = read.vector(raw, "size", f"{key}.size", 3, positive=True)
+        read.no_more(raw, key, ["xyz", "abc", "size"])
+        obstacles.append(Obstacle(tuple(x * L for x in xyz), tuple(x * A for x in abc), tuple(x * L for x in size)))
+    read.no_more(table, "scene", _SCENE_KEYS)
+    return Scene(**values, obstacles=tuple(obstacles))
 
 
 def load_task(path: str | Path) -> Task:
