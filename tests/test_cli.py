@@ -135,3 +135,16 @@ def test_validate_rejects_bad_input(tmp_path):
     assert not (tmp_path / "report.json").exists() and not (out / "report.json").exists()
     step = run_cli("validate", str(program), "--step-mm", "0")
     assert step.returncode == 2 and "--step-mm" in step.stderr
+
+
+def test_export_end_to_end(tmp_path):
+    task = tmp_path / "cell.toml"
+    task.write_text(CLEAN_TASK)
+    out = tmp_path / "run"
+    assert run_cli("optimize", str(task), "--out", str(out), "--no-plots").returncode == 0
+    result = run_cli("export", str(out / "program.json"), "--krl", str(tmp_path / "krl"), "--base", "box", "--vel", "25")
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in (tmp_path / "krl").iterdir()) == ["clean_cell.dat", "clean_cell.src"]
+    assert "BASE_BOX" in (tmp_path / "krl" / "clean_cell.src").read_text()
+    bad = run_cli("export", str(out / "program.json"), "--krl", str(tmp_path / "krl2"), "--vel", "150")
+    assert bad.returncode == 2 and "--vel" in bad.stderr and not (tmp_path / "krl2").exists()

@@ -145,6 +145,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK if validated.replay.passed else EXIT_CHECK_FAILED
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .files import prepare_output_dir
+    from .krl import KrlOptions, export_krl
+    from .program import read_program
+
+    program = read_program(args.program)
+    options = KrlOptions(name=args.name or program.task.name, base=args.base, velocity=args.vel, grip_output=args.out_grip)
+    folder = prepare_output_dir(args.krl, "--krl")
+    paths = export_krl(program, folder, options)
+    left_out = len(program.points) - program.admissible
+    print(f"KRL export of {program.task.name}: {program.admissible} grid points" + (f", {left_out} left out (not admissible)" if left_out else ""))
+    for path in paths:
+        print(f"  wrote {path}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="vjsim", description=__doc__.splitlines()[0])
@@ -171,6 +187,15 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--junit", help="JUnit XML file (default: junit.xml next to the program)")
     validate.add_argument("--step-mm", type=float, default=1.0, help="LIN interpolation step in mm (default 1)")
     validate.set_defaults(run=_cmd_validate)
+
+    export = sub.add_parser("export", help="export a program as KUKA KRL (.src and .dat)")
+    export.add_argument("program", help="program.json")
+    export.add_argument("--krl", required=True, metavar="DIR", help="output folder")
+    export.add_argument("--name", help="KRL program name (default: from the task name)")
+    export.add_argument("--base", choices=["robot", "box"], default="robot", help="$BASE: the robot base ($NULLFRAME) or the box frame")
+    export.add_argument("--vel", type=float, default=50.0, help="PTP axis velocity and acceleration in %% (default 50)")
+    export.add_argument("--out-grip", type=int, default=1, help="gripper output $OUT[N] (default 1)")
+    export.set_defaults(run=_cmd_export)
 
     run = sub.add_parser("run", help="optimise and validate a task into one folder")
     run.add_argument("task", help="task file (TOML)")

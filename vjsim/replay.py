@@ -237,12 +237,11 @@ class Replayer:
         return q
 
     def place_joints(self, config: int, q_near: np.ndarray, report: PointReport) -> np.ndarray | None:
-        T = self.task.T_base_place @ self.geometry.T_tcp_flange
-        q, v = self.robot.ik_virtual(T, config)
+        q, v = self.robot.solve_near(self.task.T_base_place @ self.geometry.T_tcp_flange, config, q_near)
         if v != 0.0:
-            report.fail("tcp_error", "place", np.array([0]), f"the drop-off is out of reach in configuration {config} by {abs(float(v)) * 1e3:.1f} mm")
+            report.fail("tcp_error", "place", np.array([0]), f"the drop-off is out of reach in configuration {config} by {abs(v) * 1e3:.1f} mm")
             return None
-        return self.robot.branch_path(q[None], reference=q_near)[0]
+        return q
 
 
 def replay_program(program: Program, step: float = 1e-3, cell: CellModel | None = None) -> Replay:

@@ -79,6 +79,12 @@ class Robot:
         centre = 0.5 * (self.lower + self.upper)
         return 0.5 * (self.upper - self.lower) - np.abs(wrap_angle(np.asarray(q, dtype=float) - centre))
 
+    def solve_near(self, T: np.ndarray, config: int, reference: np.ndarray) -> tuple[np.ndarray, float]:
+        """Joint values ``(6,)`` [rad] for a flange pose ``(4, 4)`` in slot ``config``, on the 2π
+        branches nearest to ``reference`` ``(6,)``, and the virtual joint [m] (0: reachable)."""
+        q, v = self.ik_virtual(T, config)
+        return self.branch_path(q[None], reference=reference)[0], float(v)
+
     def branch_path(self, q: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         """Commandable joint values along a path: continuous, each joint on its best 2π branch.
 
