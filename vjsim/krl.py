@@ -25,7 +25,7 @@ from .errors import InputError
 from .files import write_text
 from .geometry import inverse, matrix_to_abc, wrap_angle
 from .program import Program
-from .replay import ORIENTATION_SPEED
+from .cycle import ORIENTATION_SPEED
 from .robots import Robot, load_robot
 
 MAX_NAME = 24

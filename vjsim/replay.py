@@ -1,13 +1,7 @@
 """Step-by-step replay of a program in the MuJoCo cell, with the checks that prove it.
 
-Per admissible grid point the unload cycle is: PTP **approach** to the lift top (from the previous
-point's last pose, the first from the robot's home) and LIN down to the tube; grip; LIN **lift**
-with α interpolated linearly from α0 to α1 as the controller does; PTP to the drop-off
-(**place**) when the task has one; release. After the last point a PTP **retreat** returns home.
-LIN motions are interpolated every ``step`` metres and :data:`ANGLE_STEP` of tool rotation (and
-at the optimiser's samples) and solved with the robot's own IK in the program's configuration;
-PTP motions are interpolated in joint space, every :data:`ANGLE_STEP` of the leading joint, and
-timed as a synchronous PTP at full speed.
+The motions are those of :mod:`vjsim.cycle` (approach, lift, place, retreat), interpolated every
+``step`` metres.
 
 Checks at every step (first occurrence per check and motion is reported, with a count):
 ``joint_limit`` against the model's ``jnt_range``; ``collision`` from MuJoCo contacts deeper than
@@ -27,13 +21,11 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from .geometry import rotation_angle_between, unwrap
-from .lift import LiftGeometry
+from .cycle import CyclePlanner, Trajectory
+from .geometry import rotation_angle_between
 from .program import Program, ProgramPoint
 from .scene import PARK, CellModel, build_cell
 
-ANGLE_STEP = np.radians(0.5)  # interpolation step of rotations [rad]
-ORIENTATION_SPEED = np.radians(200.0)  # programmed rotation speed of LIN motions (KUKA $VEL.ORI1 default) [rad/s]
 TCP_TOLERANCE = 1e-6  # [m] and [rad]
 PENETRATION = 1e-5  # contact depth that counts as a collision [m]
 JUMP = np.radians(10.0)  # joint step that is a jump, not a motion [rad]
@@ -69,21 +61,6 @@ class PointReport:
 
 
 @dataclass
-class Trajectory:
-    """One motion: joint values ``q`` ``(n, 6)`` [rad], commanded TCP poses ``(n, 4, 4)``, step
-    durations ``dt`` ``(n − 1,)`` [s], whether the tube is held, and the slot for LIN motions."""
-
-    motion: str
-    kind: str  # "PTP" or "LIN"
-    q: np.ndarray
-    T_tcp: np.ndarray
-    dt: np.ndarray
-    holding: bool
-    config: int | None = None
-    v: np.ndarray | None = None  # virtual joint of LIN steps [m]
-
-
-@dataclass
 class Replay:
     """The whole replay: a report per grid point, and totals."""
 
@@ -102,37 +79,12 @@ class Replayer:
     def __init__(self, cell: CellModel, step: float):
         self.cell = cell
         self.robot = cell.robot
-        self.task = cell.task
         self.model = cell.model
         self.data = mujoco.MjData(cell.model)
-        self.step = step
-        self.geometry = LiftGeometry.from_task(cell.task)
-        self.T_flange_tcp = cell.task.T_flange_tcp
+        self.planner = CyclePlanner(cell.task, step)
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
         self.ignore_pairs = {(int(a), int(b)) for a in cell.gripper_geoms for b in cell.carried_geoms}
         self.ignore_pairs |= {(b, a) for a, b in self.ignore_pairs}
-
-    # -- motions ------------------------------------------------------------------------------
-    def ptp(self, motion: str, q_from: np.ndarray, q_to: np.ndarray, holding: bool) -> Trajectory:
-        delta = q_to - q_from
-        n = max(int(np.ceil(np.abs(delta).max() / ANGLE_STEP)), 1)
-        s = np.linspace(0.0, 1.0, n + 1)[:, None]
-        q = q_from + s * delta
-        duration = np.max(np.abs(delta) / self.robot.max_speed)
-        T = self.robot.fk(q) @ self.T_flange_tcp
-        return Trajectory(motion, "PTP", q, T, np.full(n, duration / n), holding)
-
-    def lift_path(self, index: int, point: ProgramPoint) -> tuple[Trajectory, np.ndarray]:
-        """The LIN lift of a point and its λ values (0 to 1, dense, including the optimiser's samples)."""
-        a0, a1 = point.alpha
-        n = max(int(np.ceil(self.task.lift_height / self.step)), int(np.ceil(abs(a1 - a0) / ANGLE_STEP)), 1)
-        lam = np.union1d(np.linspace(0.0, 1.0, n + 1), self.geometry.lam)
-        alpha = a0 + lam * (a1 - a0)
-        T_tcp = self.geometry.tcp_poses(np.array(index), alpha, lam)
-        q, v = self.robot.ik_virtual(T_tcp @ self.geometry.T_tcp_flange, point.config)
-        q = unwrap(np.concatenate([point.q[:1], q]), axis=0)[1:]  # continue from the program's branch
-        dt = np.maximum(np.diff(lam) * self.task.lift_height / self.task.scene.speed, np.abs(np.diff(alpha)) / ORIENTATION_SPEED)
-        return Trajectory("lift", "LIN", q, T_tcp, dt, True, point.config, v), lam
 
     # -- checks -------------------------------------------------------------------------------
     def check(self, trajectory: Trajectory, report: PointReport, target_geom: int | None = None) -> np.ndarray:
@@ -209,8 +161,8 @@ class Replayer:
 
     # -- the unload --------------------------------------------------------------------------
     def run_point(self, index: int, point: ProgramPoint, q_prev: np.ndarray, report: PointReport) -> np.ndarray:
-        lift, lam = self.lift_path(index, point)
-        samples = np.searchsorted(lam, self.geometry.lam)
+        cycle = self.planner.plan_point(index, point, q_prev)
+        lift, samples = cycle.lift, cycle.samples
         wrong = np.flatnonzero(np.abs(lift.q[samples] - point.q).max(axis=-1) > SAMPLE_TOLERANCE)
         if wrong.size:
             j = int(np.argmax(np.abs(lift.q[samples[wrong[0]]] - point.q[wrong[0]])))
@@ -222,25 +174,15 @@ class Replayer:
         if bad.size:
             report.fail("tcp_error", "lift", samples[bad], f"program pose at sample {bad[0]} is {dp[bad[0]] * 1e3:.3f} mm and "
                         f"{np.degrees(dr[bad[0]]):.4f} deg from the lift of its task and alpha")  # fmt: skip
-        top = point.q[-1]
-        self.check(self.ptp("approach", q_prev, top, holding=False), report)
-        down = Trajectory("approach", "LIN", lift.q[::-1], lift.T_tcp[::-1], lift.dt[::-1], False, point.config, lift.v[::-1])
-        self.check(down, report)
-        self.hold(index)
-        q = self.check(lift, report)
-        place = self.task.T_base_place
-        if place is not None:
-            q_place = self.place_joints(point.config, q, report)
-            if q_place is not None:
-                q = self.check(self.ptp("place", q, q_place, holding=True), report)
+        if cycle.place_out_of_reach:
+            report.fail("tcp_error", "place", np.array([0]),
+                        f"the drop-off is out of reach in configuration {point.config} by {cycle.place_out_of_reach * 1e3:.1f} mm")  # fmt: skip
+        q = q_prev
+        for motion in cycle.motions:
+            if motion.holding:
+                self.hold(index)
+            q = self.check(motion, report)
         self.hold(None)
-        return q
-
-    def place_joints(self, config: int, q_near: np.ndarray, report: PointReport) -> np.ndarray | None:
-        q, v = self.robot.solve_near(self.task.T_base_place @ self.geometry.T_tcp_flange, config, q_near)
-        if v != 0.0:
-            report.fail("tcp_error", "place", np.array([0]), f"the drop-off is out of reach in configuration {config} by {abs(v) * 1e3:.1f} mm")
-            return None
         return q
 
 
@@ -267,5 +209,5 @@ def replay_program(program: Program, step: float = 1e-3, cell: CellModel | None 
         q = replayer.run_point(index, point, q, report)
         last = report
     if last is not None:
-        replayer.check(replayer.ptp("retreat", q, cell.robot.home, holding=False), last)
+        replayer.check(replayer.planner.ptp("retreat", q, cell.robot.home, holding=False), last)
     return Replay(reports, sum(r.steps for r in reports), time.perf_counter() - start)
