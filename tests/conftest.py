@@ -1,6 +1,13 @@
-"""Shared fixtures: small real tasks and programs, built once per session."""
+"""Shared fixtures: small real tasks and programs, built once per session.
+
+MuJoCo picks its OpenGL backend at import, so the test process chooses EGL (Mesa) before any
+test imports mujoco, unless MUJOCO_GL is set already; OSMesa is tested in child processes.
+"""
 
 import dataclasses
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 

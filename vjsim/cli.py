@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from . import __version__
-from .errors import EXIT_CHECK_FAILED, EXIT_OK, VjsimError
+from .errors import EXIT_CHECK_FAILED, EXIT_OK, InputError, VjsimError
 
 ROUND_TRIP_TOLERANCE = 1e-9  # m and rad
 
@@ -99,8 +99,6 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _step(args: argparse.Namespace) -> float:
-    from .errors import InputError
-
     if not np.isfinite(args.step_mm) or args.step_mm <= 0:
         raise InputError(f"expected a step > 0 mm, got {args.step_mm}", key="--step-mm")
     return args.step_mm * 1e-3
@@ -129,19 +127,94 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_OK if outcome.replay.passed else EXIT_CHECK_FAILED
 
 
+def _video_backend(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """(backend, None), or (None, why the video is skipped) for commands that render optionally."""
+    from .errors import EnvironmentUnsupported
+    from .gl import select_backend
+
+    if args.no_video:
+        return None, "--no-video"
+    try:
+        return select_backend(args.gl), None
+    except EnvironmentUnsupported as error:
+        return None, str(error)
+
+
+def _render_options(args: argparse.Namespace, n_points: int):
+    from .render import RenderOptions, parse_points, parse_size
+
+    width, height = parse_size(args.size)
+    if args.fps < 1 or args.fps > 240:
+        raise InputError(f"expected 1..240 frames per second, got {args.fps}", key="--fps")
+    if args.frames_per_motion < 1:
+        raise InputError(f"expected at least 1, got {args.frames_per_motion}", key="--frames-per-motion")
+    points = parse_points(args.points, n_points) if args.points else None
+    return RenderOptions(width=width, height=height, fps=args.fps, camera=args.camera, frames_per_motion=args.frames_per_motion,
+                         max_frames=args.max_frames, realtime=args.realtime, points=points, quiet=args.quiet)  # fmt: skip
+
+
+def _print_render(stats, backend: str, out) -> None:
+    print(f"rendered {stats.frames} frames in {stats.seconds:.1f} s ({stats.fps:.1f} frames/s, MUJOCO_GL={backend})")
+    print(f"  wrote {out}")
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .gl import select_backend
+
+    backend = select_backend(args.gl)  # before anything imports mujoco
+    from .pipeline import load_statuses, program_with_task
+    from .program import read_program
+    from .render import render_video
+    from .task import load_task
+
+    program = read_program(args.program)
+    if args.task:
+        program = program_with_task(program, load_task(args.task), args.task)
+    options = _render_options(args, len(program.points))
+    out = Path(args.out)
+    if out.suffix.lower() not in (".mp4", ".gif"):
+        raise InputError(f"expected a .mp4 or .gif file, got {out.name!r}", source=str(out), key="--out")
+    from .files import prepare_output_dir
+
+    prepare_output_dir(out.parent, "--out")
+    statuses, note = load_statuses(program, Path(args.report) if args.report else Path(args.program).parent / "report.json")
+    if note:
+        print(note)
+    stills = Path(args.stills) if args.stills else None
+    if stills:
+        prepare_output_dir(stills, "--stills")
+    stats = render_video(program, statuses, out, options, stills)
+    _print_render(stats, backend, out)
+    return EXIT_OK
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
-    from .pipeline import run_optimize, run_validate
     from .task import load_task
 
     step = _step(args)
     task = load_task(args.task)
+    backend, skipped = _video_backend(args)  # before the replay imports mujoco
+    from .pipeline import run_optimize, run_validate
+    from .report import point_statuses
+
     out_dir = prepare_output_dir(args.out)
     optimized = run_optimize(task, out_dir, plots=not args.no_plots)
     _print_optimize(optimized)
     start = time.perf_counter()
     validated = run_validate(optimized.program, out_dir / "report.json", out_dir / "junit.xml", step)
     _print_validate(validated, time.perf_counter() - start)
+    if backend is None:
+        print(f"video skipped: {skipped}")
+    else:
+        from .render import render_video
+
+        options = _render_options(args, len(optimized.program.points))
+        out = out_dir / "unload.mp4"
+        stats = render_video(optimized.program, point_statuses(validated.report), out, options, out_dir / "stills")
+        _print_render(stats, backend, out)
     return EXIT_OK if validated.replay.passed else EXIT_CHECK_FAILED
 
 
@@ -159,6 +232,18 @@ def _cmd_export(args: argparse.Namespace) -> int:
     for path in paths:
         print(f"  wrote {path}")
     return EXIT_OK
+
+
+def _add_video_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--gl", choices=["auto", "egl", "osmesa"], default="auto", help="OpenGL backend (MUJOCO_GL); auto: EGL, then OSMesa")
+    parser.add_argument("--size", default="640x480", help="frame size WIDTHxHEIGHT (default 640x480)")
+    parser.add_argument("--fps", type=int, default=30, help="frames per second of the video (default 30)")
+    parser.add_argument("--points", metavar="SPEC", help="grid points by flat index, e.g. 0-24,100 (default: all)")
+    parser.add_argument("--camera", choices=["iso", "top", "side", "follow"], default="iso", help="camera (default iso)")
+    parser.add_argument("--frames-per-motion", type=int, default=4, help="time-lapse: frames of each motion (default 4)")
+    parser.add_argument("--max-frames", type=int, default=1800, help="at most this many frames, subsampled evenly (default 1800)")
+    parser.add_argument("--realtime", action="store_true", help="film the motions at their real speed instead of a time-lapse")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,11 +282,22 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out-grip", type=int, default=1, help="gripper output $OUT[N] (default 1)")
     export.set_defaults(run=_cmd_export)
 
-    run = sub.add_parser("run", help="optimise and validate a task into one folder")
+    render = sub.add_parser("render", help="render the unload off-screen to mp4 or gif (EGL or OSMesa)")
+    render.add_argument("program", help="program.json")
+    render.add_argument("--out", required=True, help="video file, .mp4 or .gif")
+    render.add_argument("--task", help="take the scene from this task file (it must match the program)")
+    render.add_argument("--report", help="report.json with the results that colour the tubes (default: next to the program; else the program is replayed)")
+    render.add_argument("--stills", metavar="DIR", help="also write first_frame.png and overview.png")
+    _add_video_options(render)
+    render.set_defaults(run=_cmd_render)
+
+    run = sub.add_parser("run", help="optimise, validate and render a task into one folder")
     run.add_argument("task", help="task file (TOML)")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    run.add_argument("--no-video", action="store_true", help="skip the video")
     run.add_argument("--step-mm", type=float, default=1.0, help="LIN interpolation step in mm (default 1)")
+    _add_video_options(run)
     run.set_defaults(run=_cmd_run)
     return parser
 

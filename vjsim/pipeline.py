@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -15,7 +16,8 @@ from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
 from .program import Program, build_program, write_program
 from .replay import Replay, replay_program
-from .report import junit_xml, report_dict, write_report
+from .report import SCHEMA as REPORT_SCHEMA
+from .report import junit_xml, point_statuses, report_dict, write_report
 from .robots import load_robot
 from .task import Task
 
@@ -99,3 +101,21 @@ def run_validate(program: Program, report_path: Path, junit_path: Path, step: fl
     write_report(report, report_path)
     write_text(junit_path, junit_xml(report))
     return ValidateOutcome(replay, report, [report_path, junit_path])
+
+
+def load_statuses(program: Program, report_path: Path) -> tuple[list[str], str | None]:
+    """Results per grid point from a report.json of this program, or from a fresh replay.
+
+    Returns the statuses and a note to print when the replay had to run.
+    """
+    if not report_path.is_file():
+        report = report_dict(program, replay_program(program), 1e-3)
+        return point_statuses(report), f"no report at {report_path}: replayed the program to colour the tubes"
+    try:
+        report = json.loads(report_path.read_text())
+    except (OSError, ValueError) as error:
+        raise InputError(f"cannot read the report ({error})", source=str(report_path)) from None
+    points = report.get("points") if isinstance(report, dict) else None
+    if not (report.get("schema") == REPORT_SCHEMA and isinstance(points, list) and len(points) == len(program.points)):
+        raise InputError(f"not a {REPORT_SCHEMA} report of this program's {len(program.points)} points", source=str(report_path))
+    return point_statuses(report), None

@@ -12,6 +12,7 @@ from .program import Program
 from .replay import Replay
 
 SCHEMA = "vjsim.report/1"
+PASSED, FAILED, NOT_ADMISSIBLE = "passed", "failed", "not_admissible"
 CHECKS = ("joint_limit", "collision", "tcp_error", "joint_speed", "discontinuity", "not_admissible")
 
 
@@ -55,3 +56,15 @@ def junit_xml(report: dict) -> str:
             failure.text = f["detail"]
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def point_statuses(report: dict) -> list[str]:
+    """Per grid point of a report dict: passed, failed (validation) or not_admissible."""
+
+    def status(point: dict) -> str:
+        if point.get("passed"):
+            return PASSED
+        checks = {f.get("check") for f in point.get("failures", [])}
+        return NOT_ADMISSIBLE if "not_admissible" in checks else FAILED
+
+    return [status(p) for p in report["points"]]

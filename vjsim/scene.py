@@ -173,7 +173,12 @@ def build_cell(task: Task, visuals: bool = True) -> CellModel:
         _add_box(spec.worldbody, f"obstacle_{i}", T[:3, 3], np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], _quat(T[:3, :3]))
     if task.T_base_place is not None:
         spec.worldbody.add_site(name="place", pos=list(task.T_base_place[:3, 3]), size=[0.01, 0, 0], rgba=[0, 0.6, 1, 1], group=4)
-    spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    light = spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[-0.3, -0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    light.diffuse, light.ambient, light.castshadow = [0.5, 0.5, 0.5], [0.1, 0.1, 0.1], False
+    if visuals:  # the floor under the cell, for the renderer
+        floor = min(-0.4, float(task.T_base_box[2, 3]) - task.scene.tube_height - 0.05)
+        ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, floor], size=[4, 4, 0.1], rgba=[0.32, 0.34, 0.38, 1], group=2)
+        _set_group(ground, (0, 0))
     model = spec.compile()
 
     def geom_id(name):

@@ -1,0 +1,121 @@
+"""Headless rendering with real OpenGL (EGL in this process, OSMesa in a child process)."""
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from vjsim.pipeline import optimize_task
+from vjsim.program import write_program
+from vjsim.render import RenderOptions, render_video
+from vjsim.replay import replay_program
+from vjsim.report import point_statuses, report_dict
+from vjsim.task import parse_task_text
+
+TASK = """name = "film"
+robot = "kr6r700sixx"
+[tool]
+xyz = [120.0, 0.0, 100.0]
+[box]
+xyz = [300.0, -60.0, 0.0]
+count = [2, 2]
+pitch = [60.0, 60.0]
+[lift]
+height = 100.0
+"""
+SMALL = RenderOptions(width=320, height=240, frames_per_motion=3, quiet=True)
+
+
+@pytest.fixture(scope="module")
+def film_program():
+    return optimize_task(parse_task_text(TASK, "film.toml")).program
+
+
+def _statuses(program):
+    return point_statuses(report_dict(program, replay_program(program), 1e-3))
+
+
+def _red(frames):
+    """Fraction of failure-red pixels per frame (hue, not brightness: the KUKA orange has G/R = 0.4)."""
+    f = frames.astype(float)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    return ((r > 120) & (g < 0.3 * r) & (b < 0.3 * r)).mean(axis=(1, 2))
+
+
+def test_video_frames_sizes_change_and_decode(tmp_path, film_program):
+    statuses = _statuses(film_program)
+    assert statuses == ["passed"] * 4
+    for suffix in (".mp4", ".gif"):
+        out = tmp_path / f"unload{suffix}"
+        stats = render_video(film_program, statuses, out, SMALL, stills=tmp_path / "stills")
+        frames = iio.imread(out)
+        assert frames.shape == (stats.frames, 240, 320, 3)
+        assert stats.frames == 1 + 4 * 3 * 3  # the start, then 4 points x (approach PTP, LIN down, lift) x 3 frames
+        assert frames.std() > 20  # not blank
+        moving = np.abs(np.diff(frames.astype(int), axis=0)).mean(axis=(1, 2, 3))
+        assert moving.min() > 0.3  # the robot moves between any two frames
+        assert _red(frames).max() < 0.001  # nothing failed, nothing red
+    still = iio.imread(tmp_path / "stills" / "overview.png")
+    assert still.shape == (240, 320, 3) and still.std() > 20
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["stills", "unload.gif", "unload.mp4"]
+
+
+def test_failure_colour_appears_for_a_failing_point(tmp_path, film_program):
+    crowded = parse_task_text(TASK + "[[scene.obstacle]]\nxyz = [300.0, -60.0, 50.0]\nsize = [20.0, 20.0, 20.0]\n", "crowded.toml")
+    program = dataclasses.replace(film_program, task=crowded)
+    statuses = _statuses(program)
+    assert statuses[0] == "failed" and "passed" in statuses
+    out = tmp_path / "failing.mp4"
+    render_video(program, statuses, out, dataclasses.replace(SMALL, points=(0, 1)), stills=tmp_path / "stills")
+    frames = iio.imread(out)
+    assert _red(frames).max() > 0.0005  # the failed tube, red, travels with the gripper
+    failing = _red(iio.imread(tmp_path / "stills" / "overview.png")[None])[0]
+    render_video(film_program, _statuses(film_program), tmp_path / "clean.mp4", dataclasses.replace(SMALL, points=(0,)), stills=tmp_path / "clean")
+    clean = _red(iio.imread(tmp_path / "clean" / "overview.png")[None])[0]
+    assert failing > clean + 0.0005  # and stays red in the box (the legend's red text is in both)
+
+
+def _cli(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "vjsim", *args], capture_output=True, text=True, env=env)
+
+
+def test_egl_and_osmesa_render_the_same_scene(tmp_path, film_program):
+    program = tmp_path / "program.json"
+    write_program(film_program, program)
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    images = {}
+    for backend in ("egl", "osmesa"):
+        result = _cli("render", str(program), "--out", str(tmp_path / f"{backend}.mp4"), "--gl", backend, "--points", "0",
+                      "--size", "320x240", "--stills", str(tmp_path / backend), "--quiet", env=env)  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        assert f"MUJOCO_GL={backend}" in result.stdout
+        images[backend] = iio.imread(tmp_path / backend / "overview.png").astype(int)
+    assert images["egl"].std() > 20
+    assert np.abs(images["egl"] - images["osmesa"]).mean() < 3.0
+
+
+def test_exit_3_when_no_backend_starts(tmp_path, film_program):
+    program = tmp_path / "program.json"
+    write_program(film_program, program)
+    env = dict(os.environ, MUJOCO_EGL_DEVICE_ID="99")
+    env.pop("MUJOCO_GL", None)
+    result = _cli("render", str(program), "--out", str(tmp_path / "x.mp4"), "--gl", "egl", env=env)
+    assert result.returncode == 3
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "MUJOCO_GL=egl" in lines[0] and "libegl1 libgl1-mesa-dri" in lines[0]
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_bad_render_options(tmp_path, film_program):
+    program = tmp_path / "program.json"
+    write_program(film_program, program)
+    for args, key in ((["--size", "641x480"], "--size"), (["--points", "3-9"], "--points"), (["--fps", "0"], "--fps")):
+        result = _cli("render", str(program), "--out", str(tmp_path / "x.mp4"), *args)
+        assert result.returncode == 2 and key in result.stderr, result.stderr
+    wrong = _cli("render", str(program), "--out", str(tmp_path / "x.avi"))
+    assert wrong.returncode == 2 and ".mp4 or .gif" in wrong.stderr
+    assert not (tmp_path / "x.mp4").exists()

@@ -1,0 +1,322 @@
+"""Off-screen rendering of the unload (``mujoco.Renderer``) to mp4 or gif, and stills.
+
+The film follows the motions of :mod:`vjsim.cycle` through the same cell as the replay, with the
+tubes' visual cylinders: every tube is coloured by its grid point's result (passed, failed
+validation, not admissible); a tube disappears from the box when it is gripped and travels with
+the gripper; a text overlay names the grid point, α0 → α1 and the verdict. Time-lapse:
+``frames_per_motion`` frames of every motion, subsampled to at most ``max_frames``; or real time at
+``fps``.
+
+Speed on a CPU (Mesa llvmpipe) comes from the render settings: no multisampling, shadows,
+reflections or skybox, and coarse primitive tessellation (a 625-tube box has 1250 cylinders),
+see :func:`configure_model`. ``MUJOCO_GL`` must be chosen (:mod:`vjsim.gl`) before this module is
+imported, as it imports mujoco.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import imageio.v2 as imageio
+import mujoco
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+from tqdm import tqdm
+
+from .cycle import CyclePlanner, Trajectory
+from .errors import EnvironmentUnsupported, InputError
+from .files import atomic_path
+from .geometry import wrap_angle
+from .program import Program
+from .report import FAILED, NOT_ADMISSIBLE, PASSED
+from .scene import PARK, CellModel, build_cell
+
+STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
+STATUS_TEXT = {PASSED: "PASSED", FAILED: "FAILED", NOT_ADMISSIBLE: "NOT ADMISSIBLE"}
+CAMERAS = ("iso", "top", "side", "follow")
+_RND_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """Image size [px], frame rate, camera preset, time-lapse density, selection and verbosity."""
+
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    camera: str = "iso"
+    frames_per_motion: int = 4
+    max_frames: int = 1800
+    realtime: bool = False
+    points: tuple[int, ...] | None = None  # flat grid indices; None: all
+    quiet: bool = False
+
+
+@dataclass(frozen=True)
+class RenderStats:
+    frames: int
+    seconds: float
+
+    @property
+    def fps(self) -> float:
+        return self.frames / max(self.seconds, 1e-9)
+
+
+def parse_points(spec: str, n_points: int) -> tuple[int, ...]:
+    """Flat grid indices from ``"0-24,100"``; InputError naming ``--points`` when malformed."""
+    chosen: list[int] = []
+    for part in spec.split(","):
+        part = part.strip()
+        try:
+            first, _, last = part.partition("-")
+            lo, hi = int(first), int(last) if last else int(first)
+        except ValueError:
+            raise InputError(f"expected indices and ranges like 0-24,100, got {part!r}", key="--points") from None
+        if not 0 <= lo <= hi < n_points:
+            raise InputError(f"{part!r} is outside 0..{n_points - 1}", key="--points")
+        chosen.extend(range(lo, hi + 1))
+    return tuple(sorted(set(chosen)))
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"640x480"`` → (640, 480); both even and 16..4096 (H.264 with yuv420p needs even sizes)."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"expected WIDTHxHEIGHT like 640x480, got {text!r}", key="--size") from None
+    if not (16 <= width <= 4096 and 16 <= height <= 4096 and width % 2 == 0 and height % 2 == 0):
+        raise InputError(f"expected even sizes between 16 and 4096, got {text!r}", key="--size")
+    return width, height
+
+
+def configure_model(model: mujoco.MjModel, width: int, height: int) -> None:
+    """Render settings for speed on a CPU rasteriser, and an off-screen buffer of the frame size."""
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    model.vis.map.znear = 0.002  # relative to the model's extent: close-ups of small boxes stay unclipped
+    model.vis.quality.offsamples = 0
+    model.vis.quality.shadowsize = 0
+    model.vis.quality.numslices = 20
+    model.vis.quality.numstacks = 6
+    model.vis.headlight.ambient[:] = 0.3
+    model.vis.headlight.diffuse[:] = 0.45
+    model.vis.headlight.specular[:] = 0.1
+
+
+class Film:
+    """Frames of one cell: robot pose, carried tube and overlay → RGB arrays ``(H, W, 3)`` uint8."""
+
+    def __init__(self, cell: CellModel, statuses: list[str], options: RenderOptions):
+        self.cell, self.options, self.statuses = cell, options, statuses
+        model = cell.model
+        configure_model(model, options.width, options.height)
+        for i, status in enumerate(statuses):
+            model.geom_rgba[cell.tube_visuals[i]] = STATUS_RGBA[status]
+        try:
+            self.renderer = mujoco.Renderer(model, options.height, options.width)
+        except Exception as error:  # noqa: BLE001 - any GL failure is an environment problem
+            raise EnvironmentUnsupported(f"cannot make an OpenGL context (MUJOCO_GL): {error}") from None
+        self.data = mujoco.MjData(model)
+        self.carried_visual = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "carried_tube_visual")
+        self.camera = self._camera(options.camera)
+        self.option = mujoco.MjvOption()
+        self.font = ImageFont.load_default(size=max(12, options.height // 30))
+
+    def _camera(self, preset: str) -> mujoco.MjvCamera:
+        """Presets framing the robot (base to shoulder) and the box: iso, top, side; follow tracks the TCP."""
+        task, robot = self.cell.task, self.cell.robot
+        C = task.T_base_box
+        size = np.array([(task.count[0] - 1) * task.pitch[0], (task.count[1] - 1) * task.pitch[1]])
+        corners = np.array([[x, y, 0.0, 1.0] for x in (0.0, size[0]) for y in (0.0, size[1])]) @ C.T
+        points = np.vstack([corners[:, :3], [[0.0, 0.0, 0.0], [0.0, 0.0, robot.opw.c1 + 0.5 * robot.opw.c2]]])
+        camera = mujoco.MjvCamera()
+        self.box_span = np.ptp(corners[:, :2], axis=0).max() + 4 * task.scene.wall_margin
+        if preset == "top":
+            camera.lookat[:] = corners[:, :3].mean(axis=0)
+            camera.distance, camera.azimuth, camera.elevation = max(1.9 * self.box_span, 1.2), 90.0, -89.0  # above the arm
+        elif preset == "follow":
+            camera.distance, camera.azimuth, camera.elevation = 0.8, 135.0, -30.0
+        else:
+            camera.lookat[:] = 0.5 * (points.min(axis=0) + points.max(axis=0))
+            span = np.linalg.norm(np.ptp(points, axis=0))
+            camera.distance = 1.7 * span
+            camera.azimuth, camera.elevation = (135.0, -28.0) if preset == "iso" else (90.0, -8.0)
+        return camera
+
+    def frame(self, q: np.ndarray, tube: tuple[np.ndarray, np.ndarray] | None, lines: list[tuple[str, tuple]],
+              progress: float | None = None, status: str = PASSED) -> np.ndarray:  # fmt: skip
+        """One image; ``tube`` the carried tube's pose, in the colour of ``status``. ``progress``
+        (0..1) draws a timeline along the bottom edge, which also keeps every frame distinct, so
+        that GIF writers do not merge the frames of a robot at rest."""
+        cell, d, m = self.cell, self.data, self.cell.model
+        m.geom_rgba[self.carried_visual] = STATUS_RGBA[status]
+        d.qpos[cell.qpos_adr] = q
+        a = cell.carried_qpos
+        if tube is None:
+            d.qpos[a : a + 3] = PARK
+        else:
+            d.qpos[a : a + 3], d.qpos[a + 3 : a + 7] = tube
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        if self.options.camera == "follow":
+            self.camera.lookat[:] = d.site_xpos[cell.tcp_site]
+        self.renderer.update_scene(d, self.camera, self.option)
+        for flag in _RND_OFF:
+            self.renderer.scene.flags[flag] = 0
+        image = Image.fromarray(self.renderer.render())
+        draw = ImageDraw.Draw(image)
+        y = 6
+        for text, colour in lines:
+            draw.text((8, y), text, fill=colour, font=self.font, stroke_width=2, stroke_fill=(0, 0, 0))
+            y += int(self.font.size * 1.3)
+        if progress is not None:
+            w, h = image.size
+            draw.rectangle([0, h - 4, int(round(progress * (w - 1))), h - 1], fill=(255, 255, 255))
+        return np.asarray(image)
+
+    def show_tube(self, index: int, visible: bool) -> None:
+        """Show or hide the tube standing at a grid point."""
+        self.cell.model.geom_rgba[self.cell.tube_visuals[index], 3] = float(visible)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+@dataclass
+class _Shot:
+    """One frame: joint values, carried tube pose (or None), its grid point, and whether that
+    point's tube has left the box yet."""
+
+    q: np.ndarray
+    tube: tuple[np.ndarray, np.ndarray] | None
+    point: int
+    gripped: bool
+
+
+def _pick(trajectory: Trajectory, options: RenderOptions) -> np.ndarray:
+    """Step indices of a motion to film, after its start (the previous motion's last frame) up to its end."""
+    n = len(trajectory.q)
+    if options.realtime:
+        t = np.concatenate([[0.0], np.cumsum(trajectory.dt)])
+        times = np.append(np.arange(1.0 / options.fps, t[-1], 1.0 / options.fps), t[-1])
+        return np.unique(np.searchsorted(t, times).clip(1, n - 1))
+    return np.unique(np.linspace(0, n - 1, options.frames_per_motion + 1)[1:].round().astype(int).clip(1, n - 1))
+
+
+def plan_shots(program: Program, planner: CyclePlanner, cell: CellModel, options: RenderOptions) -> list[_Shot]:
+    """The frames of the selected points in unload order, subsampled to ``options.max_frames``.
+
+    Every admissible point is planned, filmed or not, so that the robot's path stays continuous.
+    """
+    selected = set(range(len(program.points)) if options.points is None else options.points)
+    q = planner.robot.home.copy()
+    shots: list[_Shot] = []
+    first = min(selected)
+    for index, point in enumerate(program.points):
+        if not point.admissible:
+            if index in selected:
+                shots.append(_Shot(q, None, index, False))
+            continue
+        gripped = False
+        for motion in planner.plan_point(index, point, q).motions:
+            gripped |= motion.holding
+            if index >= first and not shots:  # the film opens on the pose before the first motion
+                shots.append(_Shot(motion.q[0], None, index, False))
+            if index in selected:
+                steps = _pick(motion, options)
+                tubes = cell.tube_poses(motion.T_tcp[steps]) if motion.holding else None
+                for k, i in enumerate(steps):
+                    shots.append(_Shot(motion.q[i], None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped))
+            q = motion.q[-1]
+    if len(shots) > options.max_frames:
+        keep = np.unique(np.linspace(0, len(shots) - 1, options.max_frames).round().astype(int))
+        shots = [shots[i] for i in keep]
+    return shots
+
+
+def _overlay(program: Program, statuses: list[str], index: int) -> list[tuple[str, tuple]]:
+    point = program.points[index]
+    a0, a1 = np.degrees(point.alpha)
+    status = statuses[index]
+    colour = tuple(int(255 * c) for c in STATUS_RGBA[status][:3])
+    return [
+        (f"{program.task.name}  point ({point.index[0]}, {point.index[1]})  #{index}", (255, 255, 255)),
+        (f"alpha {a0:.1f} -> {a1:.1f} deg   config {point.config}", (255, 255, 255)),
+        (STATUS_TEXT[status], colour),
+    ]
+
+
+def _writer(path: Path, fps: int):
+    suffix = path.suffix.lower()
+    if suffix == ".mp4":
+        return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2)
+    if suffix == ".gif":
+        return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
+    raise InputError(f"expected a .mp4 or .gif file, got {path.name!r}", key="--out")
+
+
+def render_video(program: Program, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None) -> RenderStats:
+    """Film the selected points of ``program`` into ``out`` (.mp4 or .gif), atomically; optional stills."""
+    out = Path(out)
+    if out.suffix.lower() not in (".mp4", ".gif"):
+        raise InputError(f"expected a .mp4 or .gif file, got {out.name!r}", key="--out")
+    cell = build_cell(program.task, visuals=True)
+    planner = CyclePlanner(program.task, step=5e-3)
+    shots = plan_shots(program, planner, cell, options)
+    if not shots:
+        raise InputError("no frames: the selected points have no motions", key="--points")
+    film = Film(cell, statuses, options)
+    start = time.perf_counter()
+    try:
+        first, done = None, 0  # tubes of points before ``done`` have been handled
+        with atomic_path(out) as tmp:
+            writer = _writer(tmp, options.fps)
+            try:
+                for n, shot in enumerate(tqdm(shots, desc=f"rendering {out.name}", unit="frame", disable=options.quiet, file=sys.stderr)):
+                    for index in range(done, shot.point):  # unloaded: passed tubes leave the box, failed ones stay, red
+                        film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
+                    done = max(done, shot.point)
+                    film.show_tube(shot.point, not shot.gripped)
+                    image = film.frame(shot.q, shot.tube, _overlay(program, statuses, shot.point), n / max(len(shots) - 1, 1), statuses[shot.point])
+                    writer.append_data(image)
+                    first = image if first is None else first
+            finally:
+                writer.close()
+        if stills is not None:
+            write_stills(program, statuses, stills, options, first)
+    finally:
+        film.close()
+    return RenderStats(len(shots), time.perf_counter() - start)
+
+
+def _turned_away(cell: CellModel) -> np.ndarray:
+    """The home pose with axis 1 turned away from the box (inside its limits), for the overview."""
+    robot = cell.robot
+    p = robot.opw
+    box = cell.task.T_base_box[:3, 3]
+    theta1 = np.arctan2(box[1], box[0]) + np.pi
+    q = robot.home.copy()
+    q[0] = np.clip(wrap_angle((theta1 + p.offsets[0]) * p.signs[0]), robot.lower[0], robot.upper[0])
+    return q
+
+
+def write_stills(program: Program, statuses: list[str], folder: Path, options: RenderOptions, first: np.ndarray) -> list[Path]:
+    """``first_frame.png`` and ``overview.png`` (the whole box from above, every tube in its result's colour)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = [folder / "first_frame.png", folder / "overview.png"]
+    film = Film(build_cell(program.task, visuals=True), statuses, RenderOptions(**{**options.__dict__, "camera": "top"}))
+    try:
+        counts = {s: statuses.count(s) for s in STATUS_TEXT}
+        lines = [(f"{program.task.name}: {len(statuses)} grid points", (255, 255, 255))]
+        lines += [(f"{STATUS_TEXT[s]}: {counts[s]}", tuple(int(255 * c) for c in STATUS_RGBA[s][:3])) for s in STATUS_TEXT]
+        film.camera.distance = 1.9 * film.box_span  # the arm is turned away: frame the box alone
+        overview = film.frame(_turned_away(film.cell), None, lines)
+    finally:
+        film.close()
+    for path, image in zip(paths, (first, overview)):
+        with atomic_path(path) as tmp:
+            imageio.imwrite(tmp, image, format="PNG")
+    return paths
