@@ -234,6 +234,62 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    """The paper's setup through every stage, with a summary table; exit 0 when every stage ran."""
+    from pathlib import Path
+
+    from .files import prepare_output_dir
+    from .task import builtin_task_path, load_task
+
+    out = prepare_output_dir(args.out)
+    backend, skipped = _video_backend(args)  # before anything imports mujoco
+    from .krl import KrlOptions, export_krl
+    from .pipeline import run_optimize, run_validate
+    from .report import point_statuses
+
+    start = time.perf_counter()
+    task = load_task(builtin_task_path("paper_box"))
+    print(f"vjsim demo: the seed paper's box ({task.count[0]} x {task.count[1]} tubes, {task.robot}) through every stage, into {out}")
+    optimized = run_optimize(task, out, plots=True)
+    program = optimized.program
+    t_validate = time.perf_counter()
+    validated = run_validate(program, out / "report.json", out / "junit.xml", 1e-3)
+    t_validate = time.perf_counter() - t_validate
+    files = optimized.files + validated.files + export_krl(program, prepare_output_dir(out / "krl"), KrlOptions(name=task.name))
+    video = f"skipped: {skipped}"
+    if backend is not None:
+        from .render import RenderOptions, render_video
+
+        statuses = point_statuses(validated.report)
+        ok = np.array([p.admissible for p in program.points]).reshape(task.count)
+        k = int(np.argmax(ok.sum(axis=1)))  # the row with the most admissible points, in real time
+        row = RenderOptions(realtime=True, points=tuple(range(k * task.count[1], (k + 1) * task.count[1])), quiet=args.quiet)
+        box = RenderOptions(frames_per_motion=2, max_frames=600, quiet=args.quiet)
+        frames = render_video(program, statuses, out / "row.mp4", row).frames
+        frames += render_video(program, statuses, out / "unload.mp4", box, out / "stills").frames
+        files += [out / "row.mp4", out / "unload.mp4", out / "stills" / "first_frame.png", out / "stills" / "overview.png"]
+        video = f"{frames} frames with MUJOCO_GL={backend}: row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
+    summary = validated.report["summary"]
+    n = len(program.points)
+    rows = [
+        ("grid points", f"{n}"),
+        ("admissible, taught alpha", f"{program.admissible_before} of {n}"),
+        ("admissible, optimised", f"{program.admissible} of {n} (optimiser {optimized.seconds:.2f} s)"),
+        ("MuJoCo validation", f"{summary['passed']} of {n} points passed, {summary['steps']} steps at 1 mm ({t_validate:.1f} s); "
+                              f"the rest are not admissible: {summary['failures']['not_admissible']}"),
+        ("video", video),
+        ("total", f"{time.perf_counter() - start:.1f} s"),
+    ]  # fmt: skip
+    width = max(len(r[0]) for r in rows)
+    print()
+    for label, value in rows:
+        print(f"  {label.ljust(width)}  {value}")
+    print("\nfiles:")
+    for path in files:
+        print(f"  {Path(path)}")
+    return EXIT_OK
+
+
 def _add_video_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gl", choices=["auto", "egl", "osmesa"], default="auto", help="OpenGL backend (MUJOCO_GL); auto: EGL, then OSMesa")
     parser.add_argument("--size", default="640x480", help="frame size WIDTHxHEIGHT (default 640x480)")
@@ -248,7 +304,7 @@ def _add_video_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
-    parser = argparse.ArgumentParser(prog="vjsim", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vjsim", description="Virtual-joint optimisation of grid pick-and-place programs, proven in MuJoCo. Exit codes: 0 passed, 1 a check failed, 2 bad input, 3 no OpenGL.")
     parser.add_argument("--version", action="version", version=f"vjsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -290,6 +346,13 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--stills", metavar="DIR", help="also write first_frame.png and overview.png")
     _add_video_options(render)
     render.set_defaults(run=_cmd_render)
+
+    demo = sub.add_parser("demo", help="the paper's setup through every stage: optimise, validate, render, export")
+    demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    demo.add_argument("--no-video", action="store_true", help="skip the videos")
+    demo.add_argument("--gl", choices=["auto", "egl", "osmesa"], default="auto", help="OpenGL backend (MUJOCO_GL)")
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.set_defaults(run=_cmd_demo)
 
     run = sub.add_parser("run", help="optimise, validate and render a task into one folder")
     run.add_argument("task", help="task file (TOML)")

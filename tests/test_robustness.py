@@ -1,0 +1,165 @@
+"""Bad input through the real command line: exit 2, one line naming the file and key, no traceback,
+no partial output; and an interrupted render leaves no half-written file."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from vjsim.cli import main
+
+GOOD = """name = "robust"
+robot = "paper6r"
+config = 0
+[tool]
+xyz = [150.0, 0.0, 100.0]
+[box]
+xyz = [250.0, -240.0, -250.0]
+count = [2, 2]
+pitch = [120.0, 120.0]
+[lift]
+height = 100.0
+steps = 10
+"""
+
+TASKS = {
+    "toml syntax": (GOOD.replace("[lift]", "[lift"), "TOML syntax error"),
+    "wrong type": (GOOD.replace("height = 100.0", 'height = "tall"'), "lift.height"),
+    "unknown key": (GOOD.replace("steps = 10", "steps = 10\nspeed = 3"), "lift.speed"),
+    "unknown table": (GOOD + "[gripper]\nforce = 3\n", "gripper"),
+    "unknown robot": (GOOD.replace('"paper6r"', '"kr1000"'), "robot"),
+    "count zero": (GOOD.replace("count = [2, 2]", "count = [0, 2]"), "box.count[0]"),
+    "count negative": (GOOD.replace("count = [2, 2]", "count = [2, -1]"), "box.count[1]"),
+    "nan": (GOOD.replace("height = 100.0", "height = nan"), "lift.height"),
+    "inf": (GOOD.replace("[150.0, 0.0, 100.0]", "[150.0, inf, 100.0]"), "tool.xyz[1]"),
+    "grid too large": (GOOD.replace("count = [2, 2]", "count = [1001, 1000]"), "box.count"),
+    "steps float": (GOOD.replace("steps = 10", "steps = 2.5"), "lift.steps"),
+    "config out of range": (GOOD.replace("config = 0", "config = 8"), "config"),
+    "obstacle size": (GOOD + "[[scene.obstacle]]\nxyz = [0.0, 0.0, 0.0]\nsize = [1.0, 1.0, -1.0]\n", "scene.obstacle[0].size[2]"),
+    "place without xyz": (GOOD + "[place]\nabc = [0.0, 0.0, 0.0]\n", "place.xyz"),
+    "scene speed zero": (GOOD + "[scene]\nspeed = 0.0\n", "scene.speed"),
+}
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.err
+
+
+def _one_line(err):
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("label", list(TASKS))
+def test_malformed_task_files(tmp_path, capsys, label):
+    text, key = TASKS[label]
+    task = tmp_path / "cell.toml"
+    task.write_text(text)
+    out = tmp_path / "out"
+    code, err = _run(capsys, "optimize", task, "--out", out)
+    line = _one_line(err)
+    assert code == 2 and str(task) in line and key in line, line
+    assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def program_file(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("program")
+    task = folder / "cell.toml"
+    task.write_text(GOOD)
+    assert main(["optimize", str(task), "--out", str(folder), "--no-plots"]) == 0
+    return folder / "program.json"
+
+
+def _edit(program_file, tmp_path, edit):
+    data = json.loads(program_file.read_text())
+    text = edit(data)
+    path = tmp_path / "program.json"
+    path.write_text(json.dumps(data) if text is None else text)
+    return path
+
+
+PROGRAMS = {
+    "wrong schema": (lambda d: d.update(schema="vjsim.program/0"), "schema"),
+    "wrong shape": (lambda d: d["points"][0].update(q=[[0.0] * 5] * 11), "points[0].q"),
+    "nan": (lambda d: json.dumps(d).replace('"slack": 0.0', '"slack": NaN', 1), "non-finite number"),
+    "truncated": (lambda d: json.dumps(d)[:-200], "not valid JSON"),
+    "string in q": (lambda d: d["points"][1]["q"][2].__setitem__(3, "x"), "points[1].q"),
+    "unknown robot": (lambda d: (d.update(robot="kr1000"), d["task"].update(robot="kr1000")) and None, "task.robot"),
+    "empty": (lambda d: "", "not valid JSON"),
+}
+
+
+@pytest.mark.parametrize("label", list(PROGRAMS))
+@pytest.mark.parametrize("command", ["validate", "export"])
+def test_malformed_programs(tmp_path, capsys, program_file, label, command):
+    edit, key = PROGRAMS[label]
+    path = _edit(program_file, tmp_path, edit)
+    extra = ["--krl", tmp_path / "krl"] if command == "export" else []
+    code, err = _run(capsys, command, path, *extra)
+    line = _one_line(err)
+    assert code == 2 and str(path) in line and key in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["program.json"]
+
+
+def test_missing_files_directories_and_unwritable_outputs(tmp_path, capsys, program_file):
+    cases = [
+        (["optimize", tmp_path / "absent.toml", "--out", tmp_path / "o"], "no such file"),
+        (["optimize", tmp_path, "--out", tmp_path / "o"], "is a directory"),
+        (["validate", tmp_path / "absent.json"], "no such file"),
+        (["validate", tmp_path], "is a directory"),
+        (["export", tmp_path / "absent.json", "--krl", tmp_path / "k"], "no such file"),
+    ]
+    task = tmp_path / "cell.toml"
+    task.write_text(GOOD)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    cases += [
+        (["optimize", task, "--out", blocker], "--out"),  # the output folder is a file
+        (["optimize", task, "--out", Path("/proc/vjsim-unwritable")], "--out"),  # cannot be created, root or not
+        (["validate", program_file, "--report", blocker / "report.json"], "--report"),
+        (["export", program_file, "--krl", blocker], "--krl"),
+    ]
+    for argv, phrase in cases:
+        code, err = _run(capsys, *argv)
+        line = _one_line(err)
+        assert code == 2 and phrase in line, (argv, line)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "cell.toml"]
+
+
+def test_usage_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as caught:
+        main(["optimize"])
+    assert caught.value.code == 2
+    with pytest.raises(SystemExit) as caught:
+        main(["frobnicate"])
+    assert caught.value.code == 2
+
+
+def test_interrupted_render_leaves_no_file(tmp_path, program_file):
+    out = tmp_path / "video"
+    out.mkdir()
+    env = dict(os.environ)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "vjsim", "render", str(program_file), "--out", str(out / "unload.mp4"), "--realtime", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    deadline = time.time() + 60
+    while time.time() < deadline and not any(p.name.startswith(".unload") for p in out.iterdir()):
+        time.sleep(0.05)
+    assert any(p.name.startswith(".unload") for p in out.iterdir()), "the render never started writing"
+    time.sleep(0.5)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert list(out.iterdir()) == []  # neither the video nor its temporary file
