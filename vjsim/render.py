@@ -275,7 +275,7 @@ def render_video(program: Program, statuses: list[str], out: Path, options: Rend
         with atomic_path(out) as tmp:
             writer = _writer(tmp, options.fps)
             try:
-                for n, shot in enumerate(tqdm(shots, desc=f"rendering {out.name}", unit="frame", disable=options.quiet, file=sys.stderr)):
+                for n, shot in enumerate(tqdm(shots, desc=f"rendering {out.name}", unit="frame", disable=True if options.quiet else None, file=sys.stderr)):
                     for index in range(done, shot.point):  # unloaded: passed tubes leave the box, failed ones stay, red
                         film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
                     done = max(done, shot.point)
