@@ -261,23 +261,25 @@ def _best_turning(grid: np.ndarray, tables, lam: np.ndarray, max_turn: float):
     return grid[start], grid[start] + turns[turn] * step, score[np.arange(P), best]
 
 
-def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_taught: float, options: OptimizerOptions) -> GridSolution:
-    """The three stages for every grid point in one slot."""
-    P = len(geometry.points)
-    points = np.arange(P)
-    # stage 1: coarse sweep of constant α for all points, a fine one where the coarse finds nothing
+def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_taught: float, options: OptimizerOptions,
+                    points: np.ndarray | None = None) -> GridSolution:  # fmt: skip
+    """The three stages in one slot for the grid points ``points`` (flat indices, default all);
+    the solution's arrays follow their order."""
+    points = np.arange(len(geometry.points)) if points is None else np.asarray(points)
+    n = len(points)
+    # stage 1: coarse sweep of constant α, and a fine one where the coarse finds nothing (positions into points)
     grid, sweep, f, tables = _sweep(robot, geometry, points, alpha_taught, options.sweep_step, config)
     alpha, result = _best_constant(grid, sweep, f)
-    groups = [(points, alpha, alpha, result)]
+    groups = [(np.arange(n), alpha, alpha, result)]
     # turning lifts that the tables rate above the best constant one (or that reach where it does not)
     a0, a1, estimate = _best_turning(grid, tables, geometry.lam, options.max_turn)
     promising = np.flatnonzero((estimate >= 0.0) & (~result.admissible | (estimate > result.margin + options.sweep_step / 4)))
     if promising.size:
-        res = evaluate(robot, geometry, promising, a0[promising], a1[promising], config)
+        res = evaluate(robot, geometry, points[promising], a0[promising], a1[promising], config)
         groups.append((promising, a0[promising], a1[promising], res))
     hard = np.flatnonzero(~result.admissible)
     if hard.size:
-        grid, sweep, f, _ = _sweep(robot, geometry, hard, alpha_taught, options.fine_step, config)
+        grid, sweep, f, _ = _sweep(robot, geometry, points[hard], alpha_taught, options.fine_step, config)
         alpha, result = _best_constant(grid, sweep, f)
         groups.append((hard, alpha, alpha, result))
         hard = hard[~result.admissible]
@@ -288,7 +290,7 @@ def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_tau
         is_min = (f <= np.roll(f, 1, axis=1)) & (f <= np.roll(f, -1, axis=1))
         ranked = np.argsort(np.where(is_min, f, np.inf), axis=1)[:, : options.starts]
         starts = grid[ranked.T].ravel()  # start k of every hard point, k-major
-        start_points = np.tile(hard, ranked.shape[1])
+        start_points = points[np.tile(hard, ranked.shape[1])]
         a0, a1 = newton(robot, geometry, start_points, starts, starts, np.full(len(starts), config), options)
         res = evaluate(robot, geometry, start_points, a0, a1, config)
         for k in range(ranked.shape[1]):
@@ -296,22 +298,48 @@ def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_tau
             groups.append((hard, a0[sel], a1[sel], _take(res, sel)))
 
     # stage 3: raise the signed joint-limit margin of every reachable candidate, then keep the best per point
-    alpha0, alpha1, best = np.zeros(P), np.zeros(P), None
-    for idx, a0, a1, res in groups:
-        a0, a1, res = _maximise_margin(robot, geometry, idx, a0, a1, np.full(len(idx), config), res, options)
-        win = np.ones(len(idx), bool) if best is None else _better(_take(best, idx), res)
-        alpha0[idx[win]], alpha1[idx[win]] = a0[win], a1[win]
-        best = res if best is None else _replace(best, idx[win], res, np.flatnonzero(win))
-    return GridSolution(np.full(P, config), wrap_angle(alpha0), wrap_angle(alpha0) + (alpha1 - alpha0), best)
+    alpha0, alpha1, best = np.zeros(n), np.zeros(n), None
+    for pos, a0, a1, res in groups:
+        a0, a1, res = _maximise_margin(robot, geometry, points[pos], a0, a1, np.full(len(pos), config), res, options)
+        win = np.ones(len(pos), bool) if best is None else _better(_take(best, pos), res)
+        alpha0[pos[win]], alpha1[pos[win]] = a0[win], a1[win]
+        best = res if best is None else _replace(best, pos[win], res, np.flatnonzero(win))
+    return GridSolution(np.full(n, config), wrap_angle(alpha0), wrap_angle(alpha0) + (alpha1 - alpha0), best)
 
 
 def optimize_grid(robot: Robot, geometry: LiftGeometry, config: int | None, alpha_taught: float, options: OptimizerOptions | None = None) -> GridSolution:
-    """Optimise every grid point; ``config`` None tries all eight slots and keeps the best per point."""
+    """Optimise every grid point; ``config`` None ("auto") keeps the best of the eight slots per point.
+
+    For "auto", the coarse constant-α sweep of every slot picks each point's slot; the later
+    stages then run once per point in that slot, and in every slot only for the points that no
+    slot's sweep could make admissible.
+    """
     options = options or OptimizerOptions()
-    chosen = None
-    for slot in range(8) if config is None else [config]:
-        chosen = _merge(chosen, optimize_config(robot, geometry, slot, alpha_taught, options))
+    P = len(geometry.points)
+    if config is not None:
+        return optimize_config(robot, geometry, config, alpha_taught, options)
+    everywhere = np.arange(P)
+    first = None
+    for slot in range(8):
+        grid, sweep, f, _ = _sweep(robot, geometry, everywhere, alpha_taught, options.sweep_step, slot)
+        alpha, result = _best_constant(grid, sweep, f)
+        first = _merge(first, GridSolution(np.full(P, slot), alpha, alpha, result))
+    hard = ~first.result.admissible
+    chosen = first
+    for slot in range(8):
+        subset = np.flatnonzero((first.config == slot) | hard)
+        if subset.size:
+            chosen = _merge_into(chosen, subset, optimize_config(robot, geometry, slot, alpha_taught, options, subset))
     return chosen
+
+
+def _merge_into(chosen: GridSolution, subset: np.ndarray, candidate: GridSolution) -> GridSolution:
+    """``chosen`` with the points ``subset`` replaced where ``candidate`` (in subset order) is better."""
+    win = _better(_take(chosen.result, subset), candidate.result)
+    rows = subset[win]
+    config, alpha0, alpha1 = chosen.config.copy(), chosen.alpha0.copy(), chosen.alpha1.copy()
+    config[rows], alpha0[rows], alpha1[rows] = candidate.config[win], candidate.alpha0[win], candidate.alpha1[win]
+    return GridSolution(config, alpha0, alpha1, _replace(chosen.result, rows, candidate.result, np.flatnonzero(win)))
 
 
 def taught_program(robot: Robot, geometry: LiftGeometry, config: int | None, alpha_taught: float) -> GridSolution:
