@@ -7,7 +7,7 @@ import pytest
 
 import vjsim
 from vjsim.lift import LiftGeometry
-from vjsim.optimize import evaluate, optimize_grid, taught_program
+from vjsim.optimize import OptimizerOptions, evaluate, optimize_grid, taught_program
 from vjsim.pipeline import optimize_task
 from vjsim.program import program_to_dict
 from vjsim.task import builtin_task_path, load_task, parse_task_text
@@ -129,3 +129,11 @@ def test_program_is_deterministic_and_consistent():
             assert np.abs(np.diff(point.q, axis=0)).max() < np.radians(45)
             assert np.all(robot.configuration(point.q) == point.config)
             assert point.margin >= 0 and point.slack == 0 and point.limit_violation == 0
+
+
+def test_result_does_not_depend_on_the_thread_split():
+    task, robot, geometry = _small("kr6_box", (8, 9), (0.06, 0.05), 0.1)
+    one = optimize_grid(robot, geometry, task.config, 0.0, OptimizerOptions(workers=1))
+    two = optimize_grid(robot, geometry, task.config, 0.0, OptimizerOptions(workers=2))
+    for a, b in ((one.alpha0, two.alpha0), (one.alpha1, two.alpha1), (one.result.q, two.result.q), (one.result.margin, two.result.margin)):
+        assert np.array_equal(a, b)

@@ -24,6 +24,8 @@ the smallest limit violation; its α shows the direction towards feasibility.
 from __future__ import annotations
 
 import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +54,7 @@ class OptimizerOptions:
     newton_iterations: int = 40
     max_newton_step: float = np.radians(30.0)
     margin_tolerance: float = np.radians(0.1)  # pattern-search step at which to stop
+    workers: int = min(os.cpu_count() or 1, 4)  # threads, each optimising a share of the points
 
 
 @dataclass(frozen=True)
@@ -317,7 +320,7 @@ def optimize_grid(robot: Robot, geometry: LiftGeometry, config: int | None, alph
     options = options or OptimizerOptions()
     P = len(geometry.points)
     if config is not None:
-        return optimize_config(robot, geometry, config, alpha_taught, options)
+        return _in_parallel(robot, geometry, config, alpha_taught, options, np.arange(P))
     everywhere = np.arange(P)
     first = None
     for slot in range(8):
@@ -329,8 +332,27 @@ def optimize_grid(robot: Robot, geometry: LiftGeometry, config: int | None, alph
     for slot in range(8):
         subset = np.flatnonzero((first.config == slot) | hard)
         if subset.size:
-            chosen = _merge_into(chosen, subset, optimize_config(robot, geometry, slot, alpha_taught, options, subset))
+            chosen = _merge_into(chosen, subset, _in_parallel(robot, geometry, slot, alpha_taught, options, subset))
     return chosen
+
+
+def _in_parallel(robot, geometry, config, alpha_taught, options: OptimizerOptions, points: np.ndarray) -> GridSolution:
+    """:func:`optimize_config` on ``options.workers`` threads, each taking a contiguous share of the points.
+
+    Points are independent and every operation is elementwise per point, so the result does not
+    depend on the split; numpy releases the GIL inside its loops, which is where the time goes.
+    """
+    shares = [share for share in np.array_split(points, max(1, min(options.workers, len(points) // 64))) if share.size]
+    if len(shares) == 1:
+        return optimize_config(robot, geometry, config, alpha_taught, options, points)
+    with ThreadPoolExecutor(len(shares)) as pool:
+        parts = list(pool.map(lambda share: optimize_config(robot, geometry, config, alpha_taught, options, share), shares))
+    return GridSolution(
+        np.concatenate([p.config for p in parts]),
+        np.concatenate([p.alpha0 for p in parts]),
+        np.concatenate([p.alpha1 for p in parts]),
+        _concat_results([p.result for p in parts]),
+    )
 
 
 def _merge_into(chosen: GridSolution, subset: np.ndarray, candidate: GridSolution) -> GridSolution:
