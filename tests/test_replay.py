@@ -111,8 +111,9 @@ def test_model_that_disagrees_with_the_kinematics(clean):
 
 
 def test_wrist_flip_near_singularity_is_too_fast():
-    """A lift that passes 0.05° from the wrist singularity: fine at the optimiser's samples, but
-    A4 and A6 swing faster than the KR 6 can turn them."""
+    """A lift that passes 0.05° from the wrist singularity: A4 and A6 swing faster than the KR 6
+    can turn them. The optimiser rejects it (its sample speeds are too high already); taken as
+    a naive program would, the replay catches the flip at every millimetre."""
     text = """robot = "kr6r700sixx"
 [tool]
 xyz = [0.0, 0.0, 100.0]
@@ -125,8 +126,8 @@ pitch = [20.0, 20.0]
 height = 100.0
 """
     program = optimize_task(parse_task_text(text, "flip.toml")).program
-    assert program.points[0].admissible
-    replay = replay_program(program)
+    assert not program.points[0].admissible
+    replay = replay_program(_tampered(program, 0, admissible=True))
     speed = [f for f in replay.points[0].failures if f.check == "joint_speed"]
     assert {f.motion for f in speed} == {"approach", "lift"}
     assert all(f.detail.startswith(("A4", "A6")) for f in speed)

@@ -7,8 +7,7 @@ one; release. After the last point a PTP **retreat** returns home. LIN motions a
 every ``step`` metres and :data:`ANGLE_STEP` of tool rotation (and at the optimiser's samples) and
 solved with the robot's own IK in the program's configuration, continuing the program's 2π
 branch; PTP motions are interpolated in joint space, every :data:`ANGLE_STEP` of the leading joint,
-and timed as a synchronous PTP at full speed. LIN timing: the programmed speed, or
-:data:`ORIENTATION_SPEED` for the tool rotation, whichever is slower.
+and timed as a synchronous PTP at full speed. LIN timing: :meth:`LiftGeometry.durations`.
 
 The replay checks these motions in MuJoCo; the renderer films them.
 """
@@ -26,7 +25,6 @@ from .robots import load_robot
 from .task import Task
 
 ANGLE_STEP = np.radians(0.5)  # interpolation step of rotations [rad]
-ORIENTATION_SPEED = np.radians(200.0)  # programmed rotation speed of LIN motions (KUKA $VEL.ORI1 default) [rad/s]
 
 
 @dataclass
@@ -84,7 +82,7 @@ class CyclePlanner:
         T_tcp = self.geometry.tcp_poses(np.array(index), alpha, lam)
         q, v = self.robot.ik_virtual(T_tcp @ self.geometry.T_tcp_flange, point.config)
         q = unwrap(np.concatenate([point.q[:1], q]), axis=0)[1:]  # continue from the program's branch
-        dt = np.maximum(np.diff(lam) * self.task.lift_height / self.task.scene.speed, np.abs(np.diff(alpha)) / ORIENTATION_SPEED)
+        dt = self.geometry.durations(alpha, lam)
         return Trajectory("lift", "LIN", q, T_tcp, dt, True, point.config, v), lam
 
     def plan_point(self, index: int, point: ProgramPoint, q_prev: np.ndarray) -> PointCycle:

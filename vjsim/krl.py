@@ -24,8 +24,8 @@ from . import __version__
 from .errors import InputError
 from .files import write_text
 from .geometry import inverse, matrix_to_abc, wrap_angle
+from .lift import ORIENTATION_SPEED
 from .program import Program
-from .cycle import ORIENTATION_SPEED
 from .robots import Robot, load_robot
 
 MAX_NAME = 24
@@ -121,8 +121,7 @@ def export_krl(program: Program, folder: Path, options: KrlOptions) -> list[Path
     for point in program.points:
         k, l = point.index
         if not point.admissible:
-            src.append(f"; point ({k}, {l}) left out: not admissible (slack {point.slack * 1e3:.2f} mm, "
-                       f"limit violation {np.degrees(point.limit_violation):.2f} deg)")  # fmt: skip
+            src.append(f"; point ({k}, {l}) left out: not admissible ({point.reason()})")
             continue
         tag = f"G{k}_{l}"
         st = [status_turn(robot, q) if kuka else None for q in (point.q[0], point.q[-1])]

@@ -4,8 +4,10 @@ The TCP frame of lift sample i at grid point P_kl is
 ``F_i = (R_C·Rx(180°)·Rz(α0 + λ_i (α1 − α0)), P_kl + λ_i Δz z_C)`` with λ_i = i/N: the tool z axis
 points into the box and at α = 0 the tool x axis is the box's x axis. A lift is *admissible*
 when at every sample the virtual joint is 0, every joint lies inside its limits on one
-continuous 2π branch, and no joint moves more than :data:`MAX_SAMPLE_STEP` between samples (the
-configuration is the same by construction: every sample is solved in the same slot).
+continuous 2π branch, no joint moves more than :data:`MAX_SAMPLE_STEP` between samples, and no
+joint turns faster than its maximum speed between samples when the lift runs at the programmed
+speed (this rejects lifts that graze a wrist singularity; the configuration is the same by
+construction: every sample is solved in the same slot).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from .task import Task
 
 MAX_SAMPLE_STEP = np.radians(45.0)
 """Largest joint change [rad] between two lift samples that is not a jump (wrist flip)."""
+ORIENTATION_SPEED = np.radians(200.0)
+"""Programmed rotation speed of LIN motions [rad/s] (KUKA's default $VEL.ORI1)."""
 
 
 @dataclass(frozen=True)
@@ -30,7 +34,7 @@ class LiftGeometry:
 
     ``points`` ``(P, 3)`` grid points P_kl in the base frame [m]; ``lam`` ``(S,)`` λ_i;
     ``R_down`` ``(3, 3)`` = R_C·Rx(180°); ``up`` ``(3,)`` box normal z_C; ``height`` Δz [m];
-    ``T_tcp_flange`` ``(4, 4)``.
+    ``T_tcp_flange`` ``(4, 4)``; ``speed`` the programmed LIN speed [m/s].
     """
 
     points: np.ndarray
@@ -39,6 +43,7 @@ class LiftGeometry:
     up: np.ndarray
     height: float
     T_tcp_flange: np.ndarray
+    speed: float
 
     @classmethod
     def from_task(cls, task: Task) -> LiftGeometry:
@@ -56,12 +61,20 @@ class LiftGeometry:
             up=C[:3, 2].copy(),
             height=task.lift_height,
             T_tcp_flange=inverse(task.T_flange_tcp),
+            speed=task.scene.speed,
         )
 
     def sample_alphas(self, alpha0: np.ndarray, alpha1: np.ndarray) -> np.ndarray:
         """α at every sample ``(..., S)`` for lift end angles ``(...)`` [rad]."""
         alpha0, alpha1 = np.asarray(alpha0, dtype=float), np.asarray(alpha1, dtype=float)
         return alpha0[..., None] + self.lam * (alpha1 - alpha0)[..., None]
+
+    def durations(self, alpha: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:
+        """Time [s] ``(..., S − 1)`` between consecutive samples ``alpha`` ``(..., S)`` at lift
+        fractions ``lam`` (default λ_i): the programmed speed, or :data:`ORIENTATION_SPEED` for the
+        tool's rotation, whichever is slower — as the controller times a LIN motion."""
+        lam = self.lam if lam is None else lam
+        return np.maximum(np.diff(lam) * self.height / self.speed, np.abs(np.diff(alpha, axis=-1)) / ORIENTATION_SPEED)
 
     def tcp_poses(self, point: np.ndarray, alpha: np.ndarray, lam: np.ndarray | None = None) -> np.ndarray:
         """TCP frames ``T_base_tcp`` ``(..., S, 4, 4)`` for grid points ``point`` ``(...)`` (flat index)
@@ -97,7 +110,8 @@ class LiftResult(NamedTuple):
     ``v`` ``(B, S)`` virtual joint [m]; ``admissible`` ``(B,)``; ``slack`` max |v| [m];
     ``violation`` max joint-limit distance [rad]; ``margin`` min distance to the nearer limit
     over samples and joints [rad] (negative when violated); ``jump`` largest joint step
-    between samples [rad].
+    between samples [rad]; ``speed`` the largest joint speed between samples as a fraction of
+    that joint's maximum (> 1: too fast).
     """
 
     q: np.ndarray
@@ -107,6 +121,7 @@ class LiftResult(NamedTuple):
     violation: np.ndarray
     margin: np.ndarray
     jump: np.ndarray
+    speed: np.ndarray
 
 
 def solve_samples(robot: Robot, geometry: LiftGeometry, point, alpha, config) -> VirtualSolution:
@@ -115,18 +130,22 @@ def solve_samples(robot: Robot, geometry: LiftGeometry, point, alpha, config) ->
     return inverse_virtual_detail(robot.opw, geometry.flange_poses(point, alpha), config)
 
 
-def check_lifts(robot: Robot, solution: VirtualSolution) -> LiftResult:
-    """Exact checks of lifts from their sample solutions (batch ``(B, S)``)."""
+def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray) -> LiftResult:
+    """Exact checks of lifts from their sample solutions (batch ``(B, S)``) and the times
+    between samples ``(B, S − 1)`` [s]."""
     q = robot.branch_path(solution.q)
     margin = robot.limit_margin(q).min(axis=(-1, -2))
     violation = np.maximum(-margin, 0.0)
     steps = np.abs(np.diff(q, axis=-2))
     jump = steps.max(axis=(-1, -2)) if steps.size else np.zeros(q.shape[:-2])
+    rate = steps / (np.asarray(durations)[..., None] * robot.max_speed)
+    speed = rate.max(axis=(-1, -2)) if steps.size else np.zeros(q.shape[:-2])
     slack = np.abs(solution.v).max(axis=-1)
-    admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP)
-    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump)
+    admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP) & (speed <= 1.0)
+    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump, speed)
 
 
 def evaluate_lifts(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config) -> LiftResult:
     """Exact checks of lifts at grid points ``point`` ``(B,)`` with end angles ``(B,)`` [rad] in slots ``config``."""
-    return check_lifts(robot, solve_samples(robot, geometry, point, geometry.sample_alphas(alpha0, alpha1), config))
+    alpha = geometry.sample_alphas(alpha0, alpha1)
+    return check_lifts(robot, solve_samples(robot, geometry, point, alpha, config), geometry.durations(alpha))

@@ -80,8 +80,9 @@ def evaluate(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config
     results, costs = [], []
     for i in range(0, max(len(point), 1), _BLOCK):
         block = slice(i, i + _BLOCK)
-        solution = solve_samples(robot, geometry, point[block], geometry.sample_alphas(alpha0[block], alpha1[block]), config[block])
-        results.append(check_lifts(robot, solution))
+        alpha = geometry.sample_alphas(alpha0[block], alpha1[block])
+        solution = solve_samples(robot, geometry, point[block], alpha, config[block])
+        results.append(check_lifts(robot, solution, geometry.durations(alpha)))
         if with_cost:
             costs.append(sample_cost(robot, solution).sum(axis=-1))
     result = _concat_results(results)
@@ -132,8 +133,9 @@ def newton(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config, 
 
 
 def _reach_score(result: LiftResult) -> np.ndarray:
-    """Signed joint-limit margin of lifts that the arm reaches without a jump; −inf otherwise."""
-    return np.where((result.slack == 0.0) & (result.jump <= MAX_SAMPLE_STEP), result.margin, -np.inf)
+    """Signed joint-limit margin of lifts that the arm reaches without a jump or an overspeed; −inf otherwise."""
+    ok = (result.slack == 0.0) & (result.jump <= MAX_SAMPLE_STEP) & (result.speed <= 1.0)
+    return np.where(ok, result.margin, -np.inf)
 
 
 def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: LiftResult, options: OptimizerOptions):
@@ -224,8 +226,9 @@ def _sweep(robot, geometry, points, alpha_taught, step, config):
     results, costs, reached, margins = [], [], [], []
     for i in range(0, max(len(lifts), 1), _BLOCK):
         block = slice(i, i + _BLOCK)
-        solution = solve_samples(robot, geometry, lifts[block], geometry.sample_alphas(alpha[block], alpha[block]), config)
-        results.append(check_lifts(robot, solution))
+        samples = geometry.sample_alphas(alpha[block], alpha[block])
+        solution = solve_samples(robot, geometry, lifts[block], samples, config)
+        results.append(check_lifts(robot, solution, geometry.durations(samples)))
         costs.append(sample_cost(robot, solution).sum(axis=-1))
         reached.append(solution.v == 0.0)
         margins.append(robot.best_branch_margin(solution.q).min(axis=-1))

@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 from .files import write_text
-from .lift import LiftGeometry
+from .lift import MAX_SAMPLE_STEP, LiftGeometry
 from .optimize import GridSolution
 from .task import Task, task_from_dict
 
@@ -29,7 +29,8 @@ SCHEMA = "vjsim.program/1"
 class ProgramPoint:
     """One grid point's lift: ``poses`` ``(S, 4, 4)`` T_base_tcp [m] (sample 0 at the grid point)
     and ``q`` ``(S, 6)`` joint values to command [rad]; ``alpha`` (α0, α1) [rad]; ``slack`` max |v| [m];
-    ``limit_violation`` and ``margin`` [rad]."""
+    ``limit_violation`` and ``margin`` [rad]; ``jump`` the largest joint step between samples
+    [rad] and ``speed`` the largest joint speed between samples as a fraction of the maximum."""
 
     index: tuple[int, int]
     config: int
@@ -40,6 +41,23 @@ class ProgramPoint:
     margin: float
     poses: np.ndarray
     q: np.ndarray
+    jump: float = 0.0
+    speed: float = 0.0
+
+    def reason(self) -> str:
+        """Why the lift is not admissible, in words (empty when it is)."""
+        if self.admissible:
+            return ""
+        parts = []
+        if self.slack > 0:
+            parts.append(f"out of reach by {self.slack * 1e3:.2f} mm")
+        if self.limit_violation > 0:
+            parts.append(f"a joint limit violated by {np.degrees(self.limit_violation):.2f} deg")
+        if self.jump > MAX_SAMPLE_STEP:
+            parts.append(f"a joint jumps {np.degrees(self.jump):.0f} deg between samples")
+        if self.speed > 1:
+            parts.append(f"a joint at {self.speed:.1f}x its maximum speed")
+        return ", ".join(parts) or "rejected by the optimiser"
 
 
 @dataclass(frozen=True)
@@ -77,6 +95,8 @@ def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, be
             margin=float(r.margin[i]),
             poses=poses[i],
             q=r.q[i],
+            jump=float(r.jump[i]),
+            speed=float(r.speed[i]),
         )
         for i in range(len(indices))
     ]
@@ -99,6 +119,8 @@ def program_to_dict(program: Program) -> dict[str, Any]:
                 "slack": p.slack,
                 "limit_violation": p.limit_violation,
                 "margin": p.margin,
+                "jump": p.jump,
+                "speed": p.speed,
                 "poses": p.poses.tolist(),
                 "q": p.q.tolist(),
             }
@@ -197,6 +219,8 @@ def read_program(path: str | Path) -> Program:
                 slack=_scalar(_field(raw, "slack", source, key), source, key + "slack"),
                 limit_violation=_scalar(_field(raw, "limit_violation", source, key), source, key + "limit_violation"),
                 margin=_scalar(_field(raw, "margin", source, key), source, key + "margin"),
+                jump=_scalar(raw.get("jump", 0.0), source, key + "jump"),
+                speed=_scalar(raw.get("speed", 0.0), source, key + "speed"),
                 poses=_array(_field(raw, "poses", source, key), (S, 4, 4), source, key + "poses"),
                 q=_array(_field(raw, "q", source, key), (S, 6), source, key + "q"),
             )

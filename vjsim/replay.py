@@ -202,9 +202,7 @@ def replay_program(program: Program, step: float = 1e-3, cell: CellModel | None 
         report = PointReport(point.index)
         reports.append(report)
         if not point.admissible:
-            report.fail("not_admissible", "lift", np.array([0]),
-                        f"the optimiser found no admissible lift: slack {point.slack * 1e3:.2f} mm, "
-                        f"limit violation {np.degrees(point.limit_violation):.2f} deg")  # fmt: skip
+            report.fail("not_admissible", "lift", np.array([0]), f"the optimiser found no admissible lift: {point.reason()}")
             continue
         q = replayer.run_point(index, point, q, report)
         last = report
