@@ -1,6 +1,7 @@
 """End-to-end tests of the command line, run as a real subprocess."""
 
 import json
+import os
 import xml.etree.ElementTree as ET
 import subprocess
 import sys
@@ -148,3 +149,18 @@ def test_export_end_to_end(tmp_path):
     assert "BASE_BOX" in (tmp_path / "krl" / "clean_cell.src").read_text()
     bad = run_cli("export", str(out / "program.json"), "--krl", str(tmp_path / "krl2"), "--vel", "150")
     assert bad.returncode == 2 and "--vel" in bad.stderr and not (tmp_path / "krl2").exists()
+
+
+def test_demo_without_opengl_does_the_rest(tmp_path):
+    env = dict(os.environ, MUJOCO_EGL_DEVICE_ID="99")  # EGL cannot start: no OpenGL at all
+    env.pop("MUJOCO_GL", None)
+    out = tmp_path / "demo"
+    result = subprocess.run([sys.executable, "-m", "vjsim", "demo", "--out", str(out), "--gl", "egl"], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stderr
+    video = next(line for line in result.stdout.splitlines() if line.strip().startswith("video"))
+    assert "skipped" in video and "MUJOCO_GL=egl" in video
+    assert "559 of 625" in result.stdout and "170 of 625" in result.stdout
+    names = {p.name for p in out.iterdir()}
+    assert {"program.json", "report.json", "junit.xml", "krl", "workspace_map.png"} <= names
+    assert not any(name.endswith(".mp4") for name in names)
+    assert sorted(p.name for p in (out / "krl").iterdir()) == ["paper_box.dat", "paper_box.src"]

@@ -1,0 +1,33 @@
+"""The paper's figures: files, and the workspace classes against the exact checks."""
+
+import numpy as np
+from PIL import Image
+
+import vjsim
+from vjsim.lift import LiftGeometry, evaluate_lifts
+from vjsim.pipeline import PLOT_FILES, run_optimize
+from vjsim.plots import ADMISSIBLE, LIMITS, UNREACHABLE, lift_status, workspace_status
+
+
+def test_plots_are_written(tmp_path, small_task):
+    outcome = run_optimize(small_task, tmp_path, plots=True)
+    for name in PLOT_FILES:
+        image = Image.open(tmp_path / name)
+        assert image.format == "PNG" and image.size[0] > 400
+        pixels = np.asarray(image.convert("RGB")).astype(int)
+        assert pixels.std() > 10
+    assert {p.name for p in tmp_path.iterdir()} == {"program.json", *PLOT_FILES}
+    assert outcome.files[0].name == "program.json"
+
+
+def test_workspace_classes_match_single_pose_checks(small_task):
+    robot = vjsim.load_robot(small_task.robot)
+    u, w = np.meshgrid(np.linspace(-0.6, 0.8, 15), np.linspace(-0.6, 0.8, 15))
+    codes = workspace_status(robot, small_task, u, w)
+    assert set(np.unique(codes)) == {ADMISSIBLE, LIMITS, UNREACHABLE}
+    # the same poses as one-sample lifts of zero height: admissible where the map says so
+    geometry = LiftGeometry.from_task(small_task)
+    T = np.stack([u.ravel(), w.ravel(), np.zeros(u.size), np.ones(u.size)], axis=-1) @ small_task.T_base_box.T
+    geometry = geometry.__class__(**{**geometry.__dict__, "points": T[:, :3], "lam": np.zeros(1)})
+    result = evaluate_lifts(robot, geometry, np.arange(u.size), np.zeros(u.size), np.zeros(u.size), np.zeros(u.size, int))
+    assert np.array_equal(lift_status(result.slack, result.admissible), codes.ravel())
