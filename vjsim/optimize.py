@@ -1,13 +1,16 @@
 """Per-grid-point optimisation of the lift end angles (α0, α1), batched over the whole grid.
 
-Three stages, each vectorised over all grid points (and, for ``config = "auto"``, run per slot):
+Three stages, each vectorised over the grid points (split over :attr:`OptimizerOptions.workers`
+threads):
 
 1. **Sweep.** Every point is evaluated exactly with constant α on a grid of
    :attr:`OptimizerOptions.sweep_step` around the taught α, together with the smoothed
    objective f of :mod:`vjsim.objective`; points without an admissible sample are swept again
    at :attr:`OptimizerOptions.fine_step`. This is the global start: it sees every basin wider
    than the fine step (f alone can mislead here: beyond the reach the virtual arm is stretched
-   and frozen, so a small limit violation of that frozen arm can hide a narrow window).
+   and frozen, so a small limit violation of that frozen arm can hide a narrow window). The
+   sweep's per-sample results also rate every *turning* lift (α1 = α0 + δ, 0 < |δ| ≤ 90°) by table
+   look-up; the best one is checked exactly where it promises more than the best constant α.
 2. **Feasibility (Newton).** Points with no admissible constant α run a damped Newton method on
    f over (α0, α1) from the best few sweep minima. The Hessian is exact up to the central
    differences of the per-sample costs (f is a sum of functions of one angle each), so each
@@ -18,7 +21,9 @@ Three stages, each vectorised over all grid points (and, for ``config = "auto"``
    just admissible" with a measure an integrator can read in degrees.
 
 Points that stay inadmissible keep the best compromise: the smallest slack (max |v|), then
-the smallest limit violation; its α shows the direction towards feasibility.
+the smallest limit violation; its α shows the direction towards feasibility. For ``config =
+"auto"`` the coarse sweep of every slot picks each point's slot, and the later stages run in
+that slot (in all slots for points no slot's sweep admits).
 """
 
 from __future__ import annotations
