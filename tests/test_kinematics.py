@@ -82,6 +82,7 @@ def test_random_round_trips(name):
     assert original.any(axis=-1).all()
     slots = np.broadcast_to(np.arange(8), finite.shape)
     assert np.array_equal(robot.configuration(Q)[finite], slots[finite])
+    assert np.all(robot.configuration(Q)[~finite] == -1)
     assert np.array_equal(robot.configuration(q), np.argmax(original, axis=-1))
 
 

@@ -284,7 +284,7 @@ def configuration(p: OpwParameters, q: np.ndarray) -> np.ndarray:
 
     θ1 branch: ii when the wrist centre lies behind axis 1 in the arm plane; elbow: ii/iv when
     θ3 + ψ3 < 0; wrist flipped when θ5 < 0 (at θ5 = 0 exactly, when |θ4| > π/2, matching the
-    convention of :func:`inverse` at singular wrists).
+    convention of :func:`inverse` at singular wrists); −1 where ``q`` holds a NaN (a missing IK slot).
     """
     q = np.asarray(q, dtype=float)
     th = _to_internal(p, q)
@@ -295,4 +295,5 @@ def configuration(p: OpwParameters, q: np.ndarray) -> np.ndarray:
     t5 = wrap_angle(th[..., 4])
     singular = np.abs(np.sin(t5)) < WRIST_SINGULAR
     flipped = np.where(singular, np.abs(wrap_angle(th[..., 3])) > np.pi / 2, t5 < 0.0)
-    return (4 * flipped + 2 * back + elbow).astype(int)
+    slot = (4 * flipped + 2 * back + elbow).astype(int)
+    return np.where(np.isnan(q).any(axis=-1), -1, slot)
