@@ -35,6 +35,8 @@ LIMIT_TOLERANCE = 1e-9  # [rad]
 
 @dataclass
 class Failure:
+    """One failed check: its name, the motion, the first failing step of that motion, a sentence."""
+
     check: str
     motion: str
     step: int
@@ -46,6 +48,8 @@ class Failure:
 
 @dataclass
 class PointReport:
+    """The result of one grid point: its failures (none: passed) and the steps replayed."""
+
     index: tuple[int, int]
     failures: list[Failure] = field(default_factory=list)
     steps: int = 0
@@ -87,7 +91,7 @@ class Replayer:
         self.ignore_pairs |= {(b, a) for a, b in self.ignore_pairs}
 
     # -- checks -------------------------------------------------------------------------------
-    def check(self, trajectory: Trajectory, report: PointReport, target_geom: int | None = None) -> np.ndarray:
+    def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
         """Run a trajectory through MuJoCo and record failures; returns its last joint values."""
         t, m, d, cell = trajectory, self.model, self.data, self.cell
         motion = t.motion
