@@ -15,8 +15,8 @@ threads):
    f over (α0, α1) from the best few sweep minima. The Hessian is exact up to the central
    differences of the per-sample costs (f is a sum of functions of one angle each), so each
    iterate costs three batched evaluations, and α0 ≠ α1 comes out where a long lift needs it.
-3. **Margin.** Among admissible choices, a batched pattern search maximises the lift's
-   joint-limit margin (min over samples and joints of the distance to the nearer limit),
+3. **Margin.** Among admissible choices, batched sequential linear programming maximises the
+   lift's joint-limit margin (min over samples and joints of the distance to the nearer limit),
    moving only through admissible lifts. This answers the paper's open question "optimal, not
    just admissible" with a measure an integrator can read in degrees.
 
@@ -35,17 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import wrap_angle
+from .geometry import TWO_PI, wrap_angle
 from .lift import MAX_SAMPLE_STEP, LiftGeometry, LiftResult, check_lifts, solve_samples
-from .objective import lift_derivatives, sample_cost
+from .objective import DIFFERENCE_STEP, lift_derivatives, sample_cost
 from .robots import Robot
 
 _BLOCK = 2048  # lifts per evaluation block: keeps temporaries small and reused
-# pattern-search directions in (α0, α1), used in turn: common and differential modes, single ends
-_PATTERNS = (
-    np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]], dtype=float),
-    np.array([[1, 0], [-1, 0], [0, 1], [0, -1]], dtype=float),
-)
 
 
 @dataclass(frozen=True)
@@ -58,7 +53,7 @@ class OptimizerOptions:
     starts: int = 3  # Newton starts per point (lowest sweep minima)
     newton_iterations: int = 40
     max_newton_step: float = np.radians(30.0)
-    margin_tolerance: float = np.radians(0.1)  # pattern-search step at which to stop
+    margin_tolerance: float = np.radians(0.1)  # trust box [rad] at which the margin search stops
     workers: int = min(os.cpu_count() or 1, 4)  # threads, each optimising a share of the points
 
 
@@ -143,40 +138,93 @@ def _reach_score(result: LiftResult) -> np.ndarray:
     return np.where(ok, result.margin, -np.inf)
 
 
-def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: LiftResult, options: OptimizerOptions):
-    """Batched pattern search raising the signed margin of lifts ``(B,)``; returns angles and result.
+def _max_min_vertices(m: np.ndarray, a: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Candidate steps for max_d min_k (m_k + a_k·d) subject to |d|∞ ≤ box, batched.
 
-    Moves only between reachable, jump-free lifts, so a lift that violates a joint limit is
-    pushed into the limits (its margin is minus the violation), and an admissible one away from
-    them. Directions alternate between common/differential modes and single ends; the step
-    starts at a quarter of the sweep spacing and halves when both sets fail, down to
-    ``options.margin_tolerance``.
+    ``m`` ``(b, K)``, ``a`` ``(b, K, 2)``, ``box`` ``(b,)``. The maximum of a minimum of affine
+    functions over a box lies at a vertex: a box corner, where two functions are equal on a box
+    edge, or where three are equal. Returns every such point that lies in the box, and the
+    origin, ``(b, C, 2)`` (infeasible ones replaced by the origin).
+    """
+    b, K = m.shape
+    out = [np.array([[-1, -1], [-1, 1], [1, -1], [1, 1], [0, 0]], dtype=float)[None] * box[:, None, None]]
+    first, second = np.triu_indices(K, 1)
+    dm = m[:, first] - m[:, second]  # the pair is equal where dm + da·d = 0
+    da = a[:, first] - a[:, second]
+    for axis in (0, 1):
+        for side in (-1.0, 1.0):
+            fixed = side * box[:, None]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                free = -(dm + da[..., axis] * fixed) / da[..., 1 - axis]
+            ok = np.isfinite(free) & (np.abs(free) <= box[:, None])
+            d = np.zeros(free.shape + (2,))
+            d[..., axis] = fixed
+            d[..., 1 - axis] = free
+            d[~ok] = 0.0
+            out.append(d)
+    k, l, n = np.array(list(itertools.combinations(range(K), 3))).T
+    A = np.stack([a[:, k] - a[:, l], a[:, k] - a[:, n]], axis=2)  # (b, T, 2, 2)
+    r = -np.stack([m[:, k] - m[:, l], m[:, k] - m[:, n]], axis=2)
+    det = A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
+    regular = np.abs(det) > 1e-12
+    safe = np.where(regular, det, 1.0)
+    d = np.stack([(r[..., 0] * A[..., 1, 1] - A[..., 0, 1] * r[..., 1]) / safe, (A[..., 0, 0] * r[..., 1] - A[..., 1, 0] * r[..., 0]) / safe], -1)
+    d[~(regular & np.all(np.abs(d) <= box[:, None, None], axis=-1))] = 0.0
+    out.append(d)
+    return np.concatenate(out, axis=1)
+
+
+def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: LiftResult, options: OptimizerOptions):
+    """Raise the signed joint-limit margin of lifts ``(B,)`` by sequential linear programming.
+
+    The margin of joint j at sample i depends on α_i alone, so one batched central difference of
+    the samples' joint values gives every m_ij and its slope; with α_i affine in (α0, α1) each is
+    an affine function of the step d. The step maximises the smallest of them (each joint's worst
+    sample and the three worst overall) inside a trust box, at a vertex of the piecewise-linear
+    model; it is taken when the exact lift is reachable, jump-free, not too fast and better.
+    A lift stops when the model promises less than :attr:`OptimizerOptions.margin_tolerance` / 5,
+    or when its box shrinks below the tolerance. Limit-violating lifts are pushed into the
+    limits, as their margin is minus the violation. Returns the angles and the results.
     """
     x = np.stack([alpha0, alpha1], axis=-1).astype(float)
     best = result
     score = _reach_score(result)
-    step = np.where(np.isfinite(score), options.sweep_step / 4.0, 0.0)
-    failed = np.zeros(len(x), bool)  # the other direction set failed at this step already
-    for iteration in itertools.count():
-        idx = np.flatnonzero(step >= options.margin_tolerance)
+    box = np.where(np.isfinite(score), options.sweep_step / 4.0, 0.0)
+    weights = np.stack([1.0 - geometry.lam, geometry.lam], axis=-1)  # ∂α_i/∂(α0, α1)
+    h = DIFFERENCE_STEP
+    while True:
+        idx = np.flatnonzero(box >= options.margin_tolerance)
         if idx.size == 0:
             break
-        pattern = _PATTERNS[iteration % 2]
-        n = len(pattern)
-        trial = x[idx, None, :] + step[idx, None, None] * pattern  # (b, n, 2)
-        res = evaluate(robot, geometry, np.repeat(point[idx], n), trial[..., 0].ravel(), trial[..., 1].ravel(), np.repeat(config[idx], n))
-        trial_score = _reach_score(res).reshape(-1, n)
-        choice = np.argmax(trial_score, axis=1)
-        top = trial_score[np.arange(len(idx)), choice]
-        improve = top > score[idx] + 1e-12
+        b = len(idx)
+        alpha = geometry.sample_alphas(x[idx, 0], x[idx, 1])
+        path = best.q[idx]
+        q = solve_samples(robot, geometry, np.tile(point[idx], 2), np.concatenate([alpha + h, alpha - h]), np.tile(config[idx], 2)).q
+        q = q + TWO_PI * np.round((np.tile(path, (2, 1, 1)) - q) / TWO_PI)  # onto the path's 2π branches
+        centre = robot.limit_margin(path)  # (b, S, 6)
+        slope = (robot.limit_margin(q[:b]) - robot.limit_margin(q[b:])) / (2 * h)
+        active = np.concatenate([np.argmin(centre, axis=1) * 6 + np.arange(6), np.argsort(centre.reshape(b, -1), axis=1)[:, :3]], axis=1)
+        m = np.take_along_axis(centre.reshape(b, -1), active, axis=1)
+        a = np.take_along_axis((slope[..., None] * weights[:, None, :]).reshape(b, -1, 2), active[..., None], axis=1)
+        candidates = _max_min_vertices(m, a, box[idx])
+        model = (m[:, None, :] + np.einsum("bkj,bcj->bck", a, candidates)).min(axis=-1)
+        pick = np.argmax(model, axis=1)
+        promise = model[np.arange(b), pick] - score[idx]
+        hopeful = promise >= options.margin_tolerance / 5
+        box[idx[~hopeful]] = 0.0
+        idx, step = idx[hopeful], candidates[np.arange(b), pick][hopeful]
+        if idx.size == 0:
+            break
+        trial = x[idx] + step
+        res = evaluate(robot, geometry, point[idx], trial[:, 0], trial[:, 1], config[idx])
+        trial_score = _reach_score(res)
+        improve = trial_score > score[idx] + 1e-12
         moved = idx[improve]
-        x[moved] = trial[improve, choice[improve]]
-        score[moved] = top[improve]
-        best = _replace(best, moved, res, np.flatnonzero(improve) * n + choice[improve])
-        stuck = idx[~improve]
-        step[stuck[failed[stuck]]] /= 2.0  # both direction sets failed: refine
-        failed[moved] = False
-        failed[stuck] = ~failed[stuck]
+        x[moved] = trial[improve]
+        score[moved] = trial_score[improve]
+        best = _replace(best, moved, res, np.flatnonzero(improve))
+        box[moved] = np.minimum(1.5 * box[moved], options.sweep_step / 2.0)
+        box[idx[~improve]] /= 3.0
     return x[:, 0], x[:, 1], best
 
 
