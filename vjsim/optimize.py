@@ -6,13 +6,14 @@ threads):
 1. **Sweep.** Every point is evaluated exactly with constant α on a grid of
    :attr:`OptimizerOptions.sweep_step` around the taught α, together with the smoothed
    objective f of :mod:`vjsim.objective`; points without an admissible sample are swept again
-   at :attr:`OptimizerOptions.fine_step`. This is the global start: it sees every basin wider
-   than the fine step (f alone can mislead here: beyond the reach the virtual arm is stretched
-   and frozen, so a small limit violation of that frozen arm can hide a narrow window). The
+   at :attr:`OptimizerOptions.fine_step` within one coarse step of their lowest minima of f.
+   This is the global start (f alone can mislead: beyond the reach the virtual arm is stretched
+   and frozen, so a small limit violation of that frozen arm can hide a narrow window between
+   two coarse samples). The
    sweep's per-sample results also rate every *turning* lift (α1 = α0 + δ, 0 < |δ| ≤ 90°) by table
    look-up; the best one is checked exactly where it promises more than the best constant α.
 2. **Feasibility (Newton).** Points with no admissible constant α run a damped Newton method on
-   f over (α0, α1) from the best few sweep minima. The Hessian is exact up to the central
+   f over (α0, α1) from the lowest f of each fine window. The Hessian is exact up to the central
    differences of the per-sample costs (f is a sum of functions of one angle each), so each
    iterate costs three batched evaluations, and α0 ≠ α1 comes out where a long lift needs it.
 3. **Margin.** Among admissible choices, batched sequential linear programming maximises the
@@ -48,9 +49,9 @@ class OptimizerOptions:
     """Knobs of the optimiser; angles [rad]."""
 
     sweep_step: float = np.radians(10.0)  # constant-α sweep for every point
-    fine_step: float = np.radians(2.0)  # second sweep for points the first finds no admissible α for
+    fine_step: float = np.radians(2.0)  # windows of the second sweep, where the first finds nothing
     max_turn: float = np.radians(90.0)  # largest α1 − α0 that the sweep's look-up tables consider
-    starts: int = 3  # Newton starts per point (lowest sweep minima)
+    starts: int = 3  # fine windows and Newton starts per point (lowest coarse minima of f)
     newton_iterations: int = 40
     max_newton_step: float = np.radians(30.0)
     margin_tolerance: float = np.radians(0.1)  # trust box [rad] at which the margin search stops
@@ -290,13 +291,20 @@ def _sweep(robot, geometry, points, alpha_taught, step, config):
     return grid, _concat_results(results), np.concatenate(costs).reshape(shape[:2]), tables
 
 
-def _best_constant(grid: np.ndarray, result: LiftResult, f: np.ndarray):
-    """Per point, the best lift of a sweep: the largest margin if any is admissible, else the smallest f."""
+def _best_constant(alphas: np.ndarray, result: LiftResult, f: np.ndarray):
+    """Per point, the best constant-α lift of a sweep: the largest margin if any is admissible,
+    else the smallest f. ``alphas`` ``(n,)`` shared or ``(P, n)`` per point; ``f`` ``(P, n)``."""
     P, n = f.shape
     admissible = result.admissible.reshape(P, n)
     margin = np.where(admissible, result.margin.reshape(P, n), -np.inf)
-    rows = np.arange(P) * n + np.where(admissible.any(axis=1), np.argmax(margin, axis=1), np.argmin(f, axis=1))
-    return grid[rows % n], _take(result, rows)
+    column = np.where(admissible.any(axis=1), np.argmax(margin, axis=1), np.argmin(f, axis=1))
+    return np.broadcast_to(alphas, (P, n))[np.arange(P), column], _take(result, np.arange(P) * n + column)
+
+
+def _lowest_minima(f: np.ndarray, k: int) -> np.ndarray:
+    """Columns ``(P, k)`` of the k lowest local minima of ``f`` ``(P, n)`` on its circular grid."""
+    is_min = (f <= np.roll(f, 1, axis=1)) & (f <= np.roll(f, -1, axis=1))
+    return np.argsort(np.where(is_min, f, np.inf), axis=1)[:, :k]
 
 
 def _best_turning(grid: np.ndarray, tables, lam: np.ndarray, max_turn: float):
@@ -338,21 +346,25 @@ def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_tau
         groups.append((promising, a0[promising], a1[promising], res))
     hard = np.flatnonzero(~result.admissible)
     if hard.size:
-        grid, sweep, f, _ = _sweep(robot, geometry, points[hard], alpha_taught, options.fine_step, config)
-        alpha, result = _best_constant(grid, sweep, f)
+        # fine windows (± one coarse step) round the lowest coarse minima of f
+        offsets = np.arange(-options.sweep_step, options.sweep_step + options.fine_step / 2, options.fine_step)
+        windows = (grid[_lowest_minima(f[hard], options.starts)][:, :, None] + offsets).reshape(len(hard), -1)
+        fine, f = evaluate(robot, geometry, np.repeat(points[hard], windows.shape[1]), windows.ravel(), windows.ravel(), config, with_cost=True)
+        f = f.reshape(len(hard), -1)
+        alpha, result = _best_constant(windows, fine, f)
         groups.append((hard, alpha, alpha, result))
-        hard = hard[~result.admissible]
-        f = f[~result.admissible]
+        still = ~result.admissible
+        hard, windows, f = hard[still], windows[still], f[still]
 
-    # stage 2: Newton from the lowest sweep minima of f, where no constant α is admissible
+    # stage 2: Newton from the lowest f of each window, where no constant α is admissible
     if hard.size:
-        is_min = (f <= np.roll(f, 1, axis=1)) & (f <= np.roll(f, -1, axis=1))
-        ranked = np.argsort(np.where(is_min, f, np.inf), axis=1)[:, : options.starts]
-        starts = grid[ranked.T].ravel()  # start k of every hard point, k-major
-        start_points = points[np.tile(hard, ranked.shape[1])]
+        lowest = np.argmin(f.reshape(len(hard), options.starts, -1), axis=2)  # (H, K) within each window
+        starts = np.take_along_axis(windows.reshape(len(hard), options.starts, -1), lowest[..., None], axis=2)[..., 0]
+        starts = starts.T.ravel()  # start k of every hard point, k-major
+        start_points = points[np.tile(hard, options.starts)]
         a0, a1 = newton(robot, geometry, start_points, starts, starts, np.full(len(starts), config), options)
         res = evaluate(robot, geometry, start_points, a0, a1, config)
-        for k in range(ranked.shape[1]):
+        for k in range(options.starts):
             sel = slice(k * len(hard), (k + 1) * len(hard))
             groups.append((hard, a0[sel], a1[sel], _take(res, sel)))
 
