@@ -111,7 +111,7 @@ class LiftResult(NamedTuple):
     ``violation`` max joint-limit distance [rad]; ``margin`` min distance to the nearer limit
     over samples and joints [rad] (negative when violated); ``jump`` largest joint step
     between samples [rad]; ``speed`` the largest joint speed between samples as a fraction of
-    that joint's maximum (> 1: too fast).
+    that joint's maximum (> 1: too fast); ``sample_margin`` ``(B, S)`` each sample's margin [rad].
     """
 
     q: np.ndarray
@@ -122,6 +122,7 @@ class LiftResult(NamedTuple):
     margin: np.ndarray
     jump: np.ndarray
     speed: np.ndarray
+    sample_margin: np.ndarray
 
 
 def solve_samples(robot: Robot, geometry: LiftGeometry, point, alpha, config) -> VirtualSolution:
@@ -134,7 +135,8 @@ def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray) 
     """Exact checks of lifts from their sample solutions (batch ``(B, S)``) and the times
     between samples ``(B, S − 1)`` [s]."""
     q = robot.branch_path(solution.q)
-    margin = robot.limit_margin(q).min(axis=(-1, -2))
+    sample_margin = robot.limit_margin(q).min(axis=-1)
+    margin = sample_margin.min(axis=-1)
     violation = np.maximum(-margin, 0.0)
     steps = np.abs(np.diff(q, axis=-2))
     jump = steps.max(axis=(-1, -2)) if steps.size else np.zeros(q.shape[:-2])
@@ -142,7 +144,7 @@ def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray) 
     speed = rate.max(axis=(-1, -2)) if steps.size else np.zeros(q.shape[:-2])
     slack = np.abs(solution.v).max(axis=-1)
     admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP) & (speed <= 1.0)
-    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump, speed)
+    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump, speed, sample_margin)
 
 
 def evaluate_lifts(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config) -> LiftResult:

@@ -90,5 +90,5 @@ def lift_derivatives(cost, lam: np.ndarray, alpha0: np.ndarray, alpha1: np.ndarr
     d2 = (gp - 2.0 * g0 + gm) / (h * h)
     W = lift_weights(lam)
     grad = d1 @ W
-    hess = np.einsum("bs,si,sj->bij", d2, W, W)
+    hess = (d2 @ (W[:, :, None] * W[:, None, :]).reshape(len(lam), 4)).reshape(-1, 2, 2)
     return g0.sum(axis=-1), grad, hess

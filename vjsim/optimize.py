@@ -48,7 +48,7 @@ _BLOCK = 2048  # lifts per evaluation block: keeps temporaries small and reused
 class OptimizerOptions:
     """Knobs of the optimiser; angles [rad]."""
 
-    sweep_step: float = np.radians(10.0)  # constant-α sweep for every point
+    sweep_step: float = np.radians(20.0)  # constant-α sweep for every point (holds RoboDK's 20° samples)
     fine_step: float = np.radians(2.0)  # windows of the second sweep, where the first finds nothing
     max_turn: float = np.radians(90.0)  # largest α1 − α0 that the sweep's look-up tables consider
     starts: int = 3  # fine windows and Newton starts per point (lowest coarse minima of f)
@@ -181,7 +181,7 @@ def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: Lif
     The margin of joint j at sample i depends on α_i alone, so one batched central difference of
     the samples' joint values gives every m_ij and its slope; with α_i affine in (α0, α1) each is
     an affine function of the step d. The step maximises the smallest of them (each joint's worst
-    sample and the three worst overall) inside a trust box, at a vertex of the piecewise-linear
+    sample and the two worst overall) inside a trust box, at a vertex of the piecewise-linear
     model; it is taken when the exact lift is reachable, jump-free, not too fast and better.
     A lift stops when the model promises less than :attr:`OptimizerOptions.margin_tolerance` / 5,
     or when its box shrinks below the tolerance. Limit-violating lifts are pushed into the
@@ -204,14 +204,14 @@ def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: Lif
         q = q + TWO_PI * np.round((np.tile(path, (2, 1, 1)) - q) / TWO_PI)  # onto the path's 2π branches
         centre = robot.limit_margin(path)  # (b, S, 6)
         slope = (robot.limit_margin(q[:b]) - robot.limit_margin(q[b:])) / (2 * h)
-        active = np.concatenate([np.argmin(centre, axis=1) * 6 + np.arange(6), np.argsort(centre.reshape(b, -1), axis=1)[:, :3]], axis=1)
+        active = np.concatenate([np.argmin(centre, axis=1) * 6 + np.arange(6), np.argsort(centre.reshape(b, -1), axis=1)[:, :2]], axis=1)
         m = np.take_along_axis(centre.reshape(b, -1), active, axis=1)
         a = np.take_along_axis((slope[..., None] * weights[:, None, :]).reshape(b, -1, 2), active[..., None], axis=1)
         candidates = _max_min_vertices(m, a, box[idx])
-        model = (m[:, None, :] + np.einsum("bkj,bcj->bck", a, candidates)).min(axis=-1)
+        model = (m[:, None, :] + candidates @ np.swapaxes(a, 1, 2)).min(axis=-1)  # (b, C)
         pick = np.argmax(model, axis=1)
         promise = model[np.arange(b), pick] - score[idx]
-        hopeful = promise >= options.margin_tolerance / 5
+        hopeful = promise >= options.margin_tolerance / 2
         box[idx[~hopeful]] = 0.0
         idx, step = idx[hopeful], candidates[np.arange(b), pick][hopeful]
         if idx.size == 0:
@@ -270,25 +270,24 @@ def _sweep(robot, geometry, points, alpha_taught, step, config):
     """Constant-α lifts on a circular grid of spacing ~``step`` that holds the taught α.
 
     Returns the grid ``(n,)``, the exact results ``(len(points)·n,)`` point-major, f
-    ``(len(points), n)``, and per-sample tables ``(len(points), n, S)``: whether the sample is
-    reached (v = 0) and its signed joint-limit margin on each joint's best 2π branch.
+    ``(len(points), n)`` — computed only for points with no admissible lift on the grid (the
+    others choose by margin), 0 elsewhere — and per-sample tables ``(len(points), n, S)``:
+    whether the sample is reached (v = 0) and its signed joint-limit margin.
     """
     n = max(int(round(2 * np.pi / step)), 1)
     grid = alpha_taught + (np.arange(n) - n // 2) * (2 * np.pi / n)
     alpha = np.tile(grid, len(points))
     lifts = np.repeat(points, n)
-    results, costs, reached, margins = [], [], [], []
-    for i in range(0, max(len(lifts), 1), _BLOCK):
-        block = slice(i, i + _BLOCK)
-        samples = geometry.sample_alphas(alpha[block], alpha[block])
-        solution = solve_samples(robot, geometry, lifts[block], samples, config)
-        results.append(check_lifts(robot, solution, geometry.durations(samples)))
-        costs.append(sample_cost(robot, solution).sum(axis=-1))
-        reached.append(solution.v == 0.0)
-        margins.append(robot.best_branch_margin(solution.q).min(axis=-1))
+    result = evaluate(robot, geometry, lifts, alpha, alpha, config)
     shape = (len(points), n, len(geometry.lam))
-    tables = np.concatenate(reached).reshape(shape), np.concatenate(margins).reshape(shape)
-    return grid, _concat_results(results), np.concatenate(costs).reshape(shape[:2]), tables
+    hard = ~result.admissible.reshape(shape[:2]).any(axis=1)
+    f = np.zeros(shape[:2])
+    if hard.any():
+        rows = np.flatnonzero(np.repeat(hard, n))
+        cost = _cost_function(robot, geometry, lifts[rows], np.full(len(rows), config))
+        f[hard] = cost(geometry.sample_alphas(alpha[rows], alpha[rows])).sum(axis=-1).reshape(-1, n)
+    tables = (result.v == 0.0).reshape(shape), result.sample_margin.reshape(shape)
+    return grid, result, f, tables
 
 
 def _best_constant(alphas: np.ndarray, result: LiftResult, f: np.ndarray):
