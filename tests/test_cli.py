@@ -5,6 +5,7 @@ import os
 import xml.etree.ElementTree as ET
 import subprocess
 import sys
+from cells import kr6_cell, paper_cell
 
 
 def run_cli(*args, cwd=None):
@@ -28,18 +29,7 @@ def test_unknown_robot_is_one_line_exit_2():
     assert "Traceback" not in result.stderr
 
 
-SMALL_TASK = """name = "cli-box"
-robot = "paper6r"
-config = 0
-[tool]
-xyz = [150.0, 0.0, 100.0]
-[box]
-xyz = [250.0, -240.0, -250.0]
-count = [4, 4]
-pitch = [120.0, 120.0]
-[lift]
-height = 100.0
-"""
+SMALL_TASK = paper_cell("cli-box", (4, 4))
 
 
 def test_optimize_end_to_end(tmp_path):
@@ -81,17 +71,7 @@ def test_optimize_output_is_a_file(tmp_path):
     assert result.returncode == 2 and "--out" in result.stderr and "not a directory" in result.stderr
 
 
-CLEAN_TASK = """name = "clean-cell"
-robot = "kr6r700sixx"
-[tool]
-xyz = [120.0, 0.0, 100.0]
-[box]
-xyz = [300.0, -60.0, 0.0]
-count = [2, 2]
-pitch = [60.0, 60.0]
-[lift]
-height = 100.0
-"""
+CLEAN_TASK = kr6_cell("clean-cell")
 
 
 def test_run_and_validate_end_to_end(tmp_path):

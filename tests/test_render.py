@@ -9,6 +9,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
+from cells import kr6_cell
 from vjsim.pipeline import optimize_task
 from vjsim.program import write_program
 from vjsim.render import RenderOptions, render_video
@@ -16,17 +17,7 @@ from vjsim.replay import replay_program
 from vjsim.report import point_statuses, report_dict
 from vjsim.task import parse_task_text
 
-TASK = """name = "film"
-robot = "kr6r700sixx"
-[tool]
-xyz = [120.0, 0.0, 100.0]
-[box]
-xyz = [300.0, -60.0, 0.0]
-count = [2, 2]
-pitch = [60.0, 60.0]
-[lift]
-height = 100.0
-"""
+TASK = kr6_cell("film")
 SMALL = RenderOptions(width=320, height=240, frames_per_motion=3, quiet=True)
 
 

@@ -6,25 +6,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from cells import kr6_cell
 from vjsim.pipeline import optimize_task
 from vjsim.replay import replay_program
 from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
 
-CELL = """name = "cell"
-robot = "kr6r700sixx"
-[tool]
-xyz = [120.0, 0.0, 100.0]
-[box]
-xyz = [300.0, -60.0, 0.0]
-count = [3, 3]
-pitch = [60.0, 60.0]
-[lift]
-height = 100.0
-[place]
-xyz = [0.0, 450.0, 150.0]
-abc = [0.0, 0.0, 180.0]
-"""
+CELL = kr6_cell("cell", (3, 3), place=True)
 
 
 @pytest.fixture(scope="module")

@@ -11,21 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from cells import paper_cell
 from vjsim.cli import main
 
-GOOD = """name = "robust"
-robot = "paper6r"
-config = 0
-[tool]
-xyz = [150.0, 0.0, 100.0]
-[box]
-xyz = [250.0, -240.0, -250.0]
-count = [2, 2]
-pitch = [120.0, 120.0]
-[lift]
-height = 100.0
-steps = 10
-"""
+GOOD = paper_cell("robust")
 
 TASKS = {
     "toml syntax": (GOOD.replace("[lift]", "[lift"), "TOML syntax error"),

@@ -1,0 +1,34 @@
+"""Small task files (TOML text: mm, degrees) that several test modules share."""
+
+
+def paper_cell(name: str, count: tuple[int, int] = (2, 2)) -> str:
+    """The paper's robot and box geometry on a coarse grid: some points admissible, some not."""
+    return f"""name = "{name}"
+robot = "paper6r"
+config = 0
+[tool]
+xyz = [150.0, 0.0, 100.0]
+[box]
+xyz = [250.0, -240.0, -250.0]
+count = [{count[0]}, {count[1]}]
+pitch = [120.0, 120.0]
+[lift]
+height = 100.0
+steps = 10
+"""
+
+
+def kr6_cell(name: str, count: tuple[int, int] = (2, 2), place: bool = False) -> str:
+    """A KR 6 cell in which every point is admissible and passes the MuJoCo replay."""
+    text = f"""name = "{name}"
+robot = "kr6r700sixx"
+[tool]
+xyz = [120.0, 0.0, 100.0]
+[box]
+xyz = [300.0, -60.0, 0.0]
+count = [{count[0]}, {count[1]}]
+pitch = [60.0, 60.0]
+[lift]
+height = 100.0
+"""
+    return text + ("[place]\nxyz = [0.0, 450.0, 150.0]\nabc = [0.0, 0.0, 180.0]\n" if place else "")
