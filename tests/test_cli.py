@@ -2,9 +2,10 @@
 
 import json
 import os
-import xml.etree.ElementTree as ET
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+
 from cells import kr6_cell, paper_cell
 
 
