@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import vjsim
-from vjsim.lift import LiftGeometry, evaluate_lifts, solve_samples
+from vjsim.lift import LiftGeometry, solve_samples
 from vjsim.objective import SMOOTHING_ANGLE, lift_derivatives, sample_cost, smooth_limit_distance, smooth_plus
+from vjsim.optimize import evaluate
 from vjsim.task import builtin_task_path, load_task, parse_task_text
 
 
@@ -132,7 +133,7 @@ steps = 5
     window = np.arccos((0.7**2 + h**2 + 0.15**2 - 0.68**2) / (0.3 * 0.7))
     a = np.radians(np.arange(-180.0, 180.0, 0.25))
     a = a[np.abs(np.abs(a) - window) > 1e-6]
-    result = evaluate_lifts(robot, geometry, np.zeros(len(a), int), a, a, np.zeros(len(a), int))
+    result = evaluate(robot, geometry, np.zeros(len(a), int), a, a, np.zeros(len(a), int))
     inside = np.abs(a) < window
     assert np.array_equal(result.slack == 0.0, inside)
     assert np.all(result.slack[~inside] > 0)

@@ -4,7 +4,8 @@ import numpy as np
 from PIL import Image
 
 import vjsim
-from vjsim.lift import LiftGeometry, evaluate_lifts
+from vjsim.lift import LiftGeometry
+from vjsim.optimize import evaluate
 from vjsim.pipeline import PLOT_FILES, run_optimize
 from vjsim.plots import ADMISSIBLE, LIMITS, UNREACHABLE, lift_status, workspace_status
 
@@ -29,5 +30,5 @@ def test_workspace_classes_match_single_pose_checks(small_task):
     geometry = LiftGeometry.from_task(small_task)
     T = np.stack([u.ravel(), w.ravel(), np.zeros(u.size), np.ones(u.size)], axis=-1) @ small_task.T_base_box.T
     geometry = geometry.__class__(**{**geometry.__dict__, "points": T[:, :3], "lam": np.zeros(1)})
-    result = evaluate_lifts(robot, geometry, np.arange(u.size), np.zeros(u.size), np.zeros(u.size), np.zeros(u.size, int))
+    result = evaluate(robot, geometry, np.arange(u.size), np.zeros(u.size), np.zeros(u.size), np.zeros(u.size, int))
     assert np.array_equal(lift_status(result.slack, result.admissible), codes.ravel())

@@ -166,16 +166,14 @@ def _cmd_render(args: argparse.Namespace) -> int:
     backend = select_backend(args.gl)  # before anything imports mujoco
     from .pipeline import load_statuses, program_with_task
     from .program import read_program
-    from .render import render_video
+    from .render import check_video_path, render_video
     from .task import load_task
 
     program = read_program(args.program)
     if args.task:
         program = program_with_task(program, load_task(args.task), args.task)
     options = _render_options(args, len(program.points))
-    out = Path(args.out)
-    if out.suffix.lower() not in (".mp4", ".gif"):
-        raise InputError(f"expected a .mp4 or .gif file, got {out.name!r}", source=str(out), key="--out")
+    out = check_video_path(Path(args.out))
     from .files import prepare_output_dir
 
     prepare_output_dir(out.parent, "--out")

@@ -77,11 +77,6 @@ def matrix_to_abc(R: np.ndarray) -> np.ndarray:
     return flat.reshape(R.shape[:-2] + (3,))
 
 
-def pose_from_xyz_abc(xyz: np.ndarray, abc: np.ndarray) -> np.ndarray:
-    """Pose ``(4, 4)`` from a position [m] and KUKA A, B, C [rad]."""
-    return pose(abc_to_matrix(abc), xyz)
-
-
 def rotation_angle_between(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     """Angle [rad] of the relative rotation Raᵀ·Rb, shapes ``(..., 3, 3)`` → ``(...)``.
 

@@ -23,7 +23,6 @@ import numpy as np
 
 from .geometry import wrap_angle
 
-N_CONFIGS = 8
 WRIST_SINGULAR = 1e-6
 """|sin θ5| below which the wrist is treated as singular: θ4 is set to 0 (π in the flipped slot)
 and θ6 carries the whole rotation about the common axis, as opw_kinematics does."""
@@ -193,7 +192,7 @@ def _flip(wrist: np.ndarray) -> np.ndarray:
     return wrist * np.array([1.0, -1.0, 1.0]) + _FLIP
 
 
-def _solve(p: OpwParameters, T: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _solve(p: OpwParameters, T: np.ndarray, config: np.ndarray) -> tuple[np.ndarray, ...]:
     """:class:`VirtualSolution` fields of poses ``(..., 4, 4)`` in slots ``config``."""
     config = np.asarray(config)
     t1, t2, t3, v, reach, axis = _arm(p, wrist_centre(p, T), config % 4)

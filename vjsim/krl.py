@@ -61,10 +61,9 @@ def krl_name(text: str) -> str:
 def status_turn(robot: Robot, q: np.ndarray) -> tuple[int, int]:
     """KUKA status S and turn T of joint values ``q`` ``(6,)`` [rad]."""
     p = robot.opw
-    theta = q * np.asarray(p.signs) - np.asarray(p.offsets)
-    reach = p.c2 * np.sin(theta[1]) + p.forearm * np.sin(theta[1] + theta[2] + p.forearm_angle) + p.a1
+    behind = int(robot.configuration(q)) % 4 >= 2  # θ1 branch ii: the wrist centre behind axis 1
     phi = wrap_angle((-p.forearm_angle + p.offsets[2]) * p.signs[2])  # A3 with the arm stretched
-    bits = (reach < 0.0, wrap_angle(q[2] - phi) >= 0.0, wrap_angle(q[4]) < 0.0)
+    bits = (behind, wrap_angle(q[2] - phi) >= 0.0, wrap_angle(q[4]) < 0.0)
     status = sum(int(b) << i for i, b in enumerate(bits))
     turn = sum(int(qi < 0.0) << i for i, qi in enumerate(q))
     return status, turn

@@ -145,9 +145,3 @@ def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray) 
     slack = np.abs(solution.v).max(axis=-1)
     admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP) & (speed <= 1.0)
     return LiftResult(q, solution.v, admissible, slack, violation, margin, jump, speed, sample_margin)
-
-
-def evaluate_lifts(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config) -> LiftResult:
-    """Exact checks of lifts at grid points ``point`` ``(B,)`` with end angles ``(B,)`` [rad] in slots ``config``."""
-    alpha = geometry.sample_alphas(alpha0, alpha1)
-    return check_lifts(robot, solve_samples(robot, geometry, point, alpha, config), geometry.durations(alpha))

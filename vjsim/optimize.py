@@ -235,17 +235,8 @@ def _take(result: LiftResult, rows) -> LiftResult:
 
 
 def _merge(chosen: GridSolution | None, candidate: GridSolution) -> GridSolution:
-    """Per point, the better of two solutions (see :func:`_better`)."""
-    if chosen is None:
-        return candidate
-    win = _better(chosen.result, candidate.result)
-    rows = np.flatnonzero(win)
-    return GridSolution(
-        np.where(win, candidate.config, chosen.config),
-        np.where(win, candidate.alpha0, chosen.alpha0),
-        np.where(win, candidate.alpha1, chosen.alpha1),
-        _replace(chosen.result, rows, candidate.result, rows),
-    )
+    """Per point, the better of two solutions of the same points (see :func:`_better`)."""
+    return candidate if chosen is None else _merge_into(chosen, np.arange(len(chosen.config)), candidate)
 
 
 def _replace(target: LiftResult, where: np.ndarray, source: LiftResult, rows: np.ndarray) -> LiftResult:
@@ -368,13 +359,13 @@ def optimize_config(robot: Robot, geometry: LiftGeometry, config: int, alpha_tau
             groups.append((hard, a0[sel], a1[sel], _take(res, sel)))
 
     # stage 3: raise the signed joint-limit margin of every reachable candidate, then keep the best per point
-    alpha0, alpha1, best = np.zeros(n), np.zeros(n), None
+    chosen = None  # the first group holds every point, in order
     for pos, a0, a1, res in groups:
         a0, a1, res = _maximise_margin(robot, geometry, points[pos], a0, a1, np.full(len(pos), config), res, options)
-        win = np.ones(len(pos), bool) if best is None else _better(_take(best, pos), res)
-        alpha0[pos[win]], alpha1[pos[win]] = a0[win], a1[win]
-        best = res if best is None else _replace(best, pos[win], res, np.flatnonzero(win))
-    return GridSolution(np.full(n, config), wrap_angle(alpha0), wrap_angle(alpha0) + (alpha1 - alpha0), best)
+        candidate = GridSolution(np.full(len(pos), config), a0, a1, res)
+        chosen = candidate if chosen is None else _merge_into(chosen, pos, candidate)
+    a0 = wrap_angle(chosen.alpha0)
+    return GridSolution(chosen.config, a0, a0 + (chosen.alpha1 - chosen.alpha0), chosen.result)
 
 
 def optimize_grid(robot: Robot, geometry: LiftGeometry, config: int | None, alpha_taught: float, options: OptimizerOptions | None = None) -> GridSolution:

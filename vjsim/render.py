@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -249,20 +249,24 @@ def _overlay(program: Program, statuses: list[str], index: int) -> list[tuple[st
     ]
 
 
+def check_video_path(path: Path) -> Path:
+    """``path`` if it names an .mp4 or .gif file, else InputError naming ``--out``."""
+    path = Path(path)
+    if path.suffix.lower() not in (".mp4", ".gif"):
+        raise InputError(f"expected a .mp4 or .gif file, got {path.name!r}", source=str(path), key="--out")
+    return path
+
+
 def _writer(path: Path, fps: int):
-    suffix = path.suffix.lower()
-    if suffix == ".mp4":
+    """An imageio writer for an .mp4 (H.264, yuv420p) or .gif path."""
+    if path.suffix.lower() == ".mp4":
         return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2)
-    if suffix == ".gif":
-        return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
-    raise InputError(f"expected a .mp4 or .gif file, got {path.name!r}", key="--out")
+    return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
 
 
 def render_video(program: Program, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None) -> RenderStats:
     """Film the selected points of ``program`` into ``out`` (.mp4 or .gif), atomically; optional stills."""
-    out = Path(out)
-    if out.suffix.lower() not in (".mp4", ".gif"):
-        raise InputError(f"expected a .mp4 or .gif file, got {out.name!r}", key="--out")
+    out = check_video_path(out)
     cell = build_cell(program.task, visuals=True)
     planner = CyclePlanner(program.task, step=5e-3)
     shots = plan_shots(program, planner, cell, options)
@@ -307,7 +311,7 @@ def write_stills(program: Program, statuses: list[str], folder: Path, options: R
     """``first_frame.png`` and ``overview.png`` (the whole box from above, every tube in its result's colour)."""
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / "first_frame.png", folder / "overview.png"]
-    film = Film(build_cell(program.task, visuals=True), statuses, RenderOptions(**{**options.__dict__, "camera": "top"}))
+    film = Film(build_cell(program.task, visuals=True), statuses, replace(options, camera="top"))
     try:
         counts = {s: statuses.count(s) for s in STATUS_TEXT}
         lines = [(f"{program.task.name}: {len(statuses)} grid points", (255, 255, 255))]

@@ -107,7 +107,7 @@ def _add_gripper(spec: mujoco.MjSpec, robot: Robot, task: Task) -> None:
     for side, sign in (("left", 1.0), ("right", -1.0)):
         finger = fingers.add_geom(
             name=f"tool_finger_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[0.0, sign * offset, FINGER[2] - 0.026], size=list(FINGER * [1, 1, 1.0]), rgba=[0.2, 0.2, 0.2, 1],
+            pos=[0.0, sign * offset, FINGER[2] - 0.026], size=list(FINGER), rgba=[0.2, 0.2, 0.2, 1],
         )  # fmt: skip
         _set_group(finger, ROBOT)
     fingers.add_site(name="tcp", size=[0.004, 0, 0], rgba=[0, 1, 0, 1], group=4)

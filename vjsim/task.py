@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import InputError
 from .geometry import abc_to_matrix, pose
-from .robots import load_robot, robot_names
+from .robots import robot_names
 
 MAX_POINTS = 1_000_000
 MAX_STEPS = 10_000
@@ -351,8 +351,3 @@ def builtin_task_path(name: str) -> Path:
     if not path.is_file():
         raise InputError(f"no built-in task {name!r}", key="task")
     return path
-
-
-def robot_of(task: Task):
-    """The task's :class:`~vjsim.robots.Robot`."""
-    return load_robot(task.robot)
