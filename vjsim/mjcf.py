@@ -1,4 +1,11 @@
-"""MJCF models of the built-in robots, generated from their OPW data and kept in ``vjsim/mjcf/``.
+"""MuJoCo models of the built-in robots: meshes from their URDF where ``rtb-data`` has one, primitives otherwise.
+
+:func:`robot_spec` is the model the cell is built on. Robots with a :attr:`Robot.description`
+get their ROS-Industrial URDF chain (link frames, axes) with one collision mesh per link (MuJoCo
+collides its convex hull) and the visual mesh where it is an STL (KUKA's DAE visuals are not
+readable by MuJoCo: their collision mesh is drawn instead), read from the installed package.
+Every other robot gets the primitive model below, generated from its OPW data and kept in
+``vjsim/mjcf/`` (the mesh robots have one there too, for viewers without rtb-data).
 
 The kinematic tree reproduces :func:`vjsim.kinematics.forward` exactly: joint i turns about
 its OPW axis (z, y, y, z, y, z) scaled by the joint's sign, and each body is pre-rotated by
@@ -21,15 +28,21 @@ from importlib import resources
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .errors import InputError
+from .meshes import convex_parts
 from .robots import Robot
+from .urdf import read_macro
 
 _AXES = ("z", "y", "y", "z", "y", "z")
 _UNIT = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}
 _COLOURS = {"kuka": "1 0.4 0 1", "abb": "0.9 0.9 0.9 1", "fanuc": "0.95 0.85 0.1 1", "generic": "0.55 0.6 0.7 1"}
-WRIST_BODIES = ("link_4", "link_5", "link_6")
+BODIES = ("base_link", "link_1", "link_2", "link_3", "link_4", "link_5", "link_6")
+"""Body names of every robot model, base first; consecutive ones touch by design (their contacts are excluded)."""
+_DARK = (0.15, 0.15, 0.15, 1.0)
 
 
 def _f(values) -> str:
@@ -47,8 +60,8 @@ def robot_mjcf(robot: Robot) -> str:
     p = robot.opw
     r = robot.link_radius
     colour = _COLOURS.get(robot.vendor, _COLOURS["generic"])
-    pedestal = p.c1 - 1.5 * r[1]  # top of the pedestal, clear of the upper arm
-    pedestal_bottom = min(0.0, pedestal - 0.3)
+    pedestal = p.c1 - 1.5 * r[1]  # top of the base column, clear of the upper arm
+    pedestal_bottom = _primitive_foot(robot)
     positions = [
         np.zeros(3),  # link_1 at the base origin
         np.array([p.a1, p.b, p.c1]),  # link_2: shoulder
@@ -117,15 +130,12 @@ def robot_mjcf(robot: Robot) -> str:
     for d in range(depth - 1, 1, -1):
         lines.append(f"{indent * d}</body>")
     lines += [f"{indent}</worldbody>", f"{indent}<contact>"]
-    # the column turns inside the pedestal; links 4 and 6 meet inside the wrist
-    for a, b in (("base_link", "link_1"), ("link_4", "link_6")):
+    # adjacent links touch by design; the primitive wrist's links 4 and 6 overlap inside it
+    for a, b in (*zip(BODIES, BODIES[1:]), ("link_4", "link_6")):
         lines.append(f'{indent * 2}<exclude body1="{a}" body2="{b}"/>')
     lines += [f"{indent}</contact>", f"{indent}<actuator>"]
     for j in range(6):
-        lines.append(
-            f'{indent * 2}<position name="joint_{j + 1}" joint="joint_{j + 1}" class={quoteattr(robot.name)} '
-            f'ctrlrange="{_f([robot.lower[j], robot.upper[j]])}"/>'
-        )
+        lines.append(f'{indent * 2}<position name="joint_{j + 1}" joint="joint_{j + 1}" class={quoteattr(robot.name)} ctrlrange="{_f([robot.lower[j], robot.upper[j]])}"/>')
     lines += [
         f"{indent}</actuator>",
         f"{indent}<keyframe>",
@@ -143,3 +153,84 @@ def model_path(name: str) -> Path:
     if not path.is_file():
         raise InputError(f"no MJCF model for robot {name!r} (expected {path}); write it with `vjsim robots --write-mjcf`", key="robot")
     return path
+
+
+def _rgba(text: str) -> list[float]:
+    return [float(x) for x in text.split()]
+
+
+def mesh_spec(robot: Robot) -> mujoco.MjSpec:
+    """The model of a robot with a URDF description: its link frames and meshes (see the module docstring).
+
+    Bodies and joints are named as in the primitive models (``base_link``, ``link_1..6``,
+    ``joint_1..6``), joint ranges are the robot's limits, ``attachment_site`` is the URDF's
+    ``tool0`` (the flange), adjacent links' contacts are excluded.
+    """
+    urdf = read_macro(robot.description)
+    spec = mujoco.MjSpec()
+    spec.modelname = robot.name
+    spec.compiler.degree = False
+    colour = _rgba(_COLOURS.get(robot.vendor, _COLOURS["generic"]))
+    parent = spec.worldbody
+    for i, link in enumerate(urdf.links):
+        if i == 0:
+            body = parent.add_body(name=BODIES[0])
+        else:
+            joint = urdf.joints[i - 1]
+            T = joint.T_parent_joint
+            body = parent.add_body(name=BODIES[i], pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), gravcomp=1.0)
+            body.add_joint(name=f"joint_{i}", axis=list(joint.axis), range=[robot.lower[i - 1], robot.upper[i - 1]], damping=20.0, armature=0.1)
+        rgba = list(_DARK) if i in (0, 6) else colour
+        pose = {"pos": list(link.T_link_collision[:3, 3]), "quat": list(_quat(link.T_link_collision[:3, :3]))}
+        parts = convex_parts(link.collision)
+        for p, (vertices, faces) in enumerate(parts):
+            mesh = f"{BODIES[i]}_collision" + (f"_{p}" if len(parts) > 1 else "")
+            spec.add_mesh(name=mesh, uservert=vertices.ravel().tolist(), userface=faces.ravel().tolist())
+            body.add_geom(name=mesh, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh, group=3, rgba=[0.8, 0.2, 0.2, 0.5], density=1500.0, **pose)
+        visual, T_visual = link.visual, link.T_link_visual
+        if visual is None or visual.suffix.lower() != ".stl":
+            visual, T_visual = link.collision, link.T_link_collision
+        name = f"{BODIES[i]}_visual"
+        spec.add_mesh(name=name, file=str(visual))
+        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, group=2, rgba=rgba, contype=0, conaffinity=0,
+                      pos=list(T_visual[:3, 3]), quat=list(_quat(T_visual[:3, :3])))  # fmt: skip
+        parent = body
+    T = urdf.T_link6_flange
+    parent.add_site(name="attachment_site", pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), size=[0.005, 0, 0], group=4)
+    for a, b in zip(BODIES, BODIES[1:]):
+        spec.add_exclude(bodyname1=a, bodyname2=b)
+    for j in range(6):
+        actuator = spec.add_actuator(name=f"joint_{j + 1}", target=f"joint_{j + 1}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        actuator.set_to_position(kp=2000.0, kv=100.0)
+        actuator.ctrlrange = [robot.lower[j], robot.upper[j]]
+    spec.add_key(name="home", qpos=list(robot.home), ctrl=list(robot.home))
+    return spec
+
+
+def _primitive_foot(robot: Robot) -> float:
+    """Bottom [m] of a primitive model's base column: 0.3 m below its top, the base frame at most."""
+    return min(0.0, robot.opw.c1 - 1.5 * robot.link_radius[1] - 0.3)
+
+
+def mounting_height(robot: Robot) -> float:
+    """Height [m] in the base frame of the plane the robot model stands on: the lowest point of its
+    base link (the pedestal's top)."""
+    if robot.description is None:
+        return _primitive_foot(robot)
+    link = read_macro(robot.description).links[0]
+    T = link.T_link_collision
+    return float(min((v @ T[:3, :3].T + T[:3, 3])[:, 2].min() for v, _ in convex_parts(link.collision)))
+
+
+def robot_spec(robot: Robot, meshes: bool = True) -> mujoco.MjSpec:
+    """The robot's model as an editable spec: meshes where the robot has a description (and
+    ``meshes``), else the shipped primitive file."""
+    if meshes and robot.description is not None:
+        return mesh_spec(robot)
+    return mujoco.MjSpec.from_file(str(model_path(robot.name)))
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a rotation matrix ``(3, 3)``."""
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])

@@ -27,8 +27,10 @@ class Robot:
     ``(6,)`` joint limits [rad], ``max_speed`` ``(6,)`` [rad/s], ``vendor`` ("kuka" enables KRL
     status/turn), ``source`` (where the numbers come from), ``link_radius`` ``(6,)`` [m]: collision
     capsule radius of the link moved by each joint (for the MJCF models), estimated from the
-    manufacturers' dimension drawings and rounded; ``home`` ``(6,)`` [rad]: the home pose
-    (upper arm up, forearm forward, tool down where the limits allow), start of every replay.
+    manufacturers' dimension drawings and rounded (robots without meshes only); ``home`` ``(6,)``
+    [rad]: the home pose (upper arm up, forearm forward, tool down where the limits allow), start
+    of every replay; ``description``: the ROS-Industrial URDF macro inside the ``rtb-data``
+    package whose link frames and meshes the MuJoCo model uses (None: primitives from the OPW data).
     """
 
     name: str
@@ -41,6 +43,7 @@ class Robot:
     source: str = ""
     link_radius: np.ndarray = field(default_factory=lambda: np.full(6, 0.05))
     home: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    description: str | None = None
 
     # -- kinematics -------------------------------------------------------------------------
     def fk(self, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
@@ -120,7 +123,7 @@ def _opw(a1, a2, b, c1, c2, c3, c4, offsets_deg, signs) -> OpwParameters:
     )  # fmt: skip
 
 
-def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, radius_mm, home_deg) -> Robot:
+def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, radius_mm, home_deg, description=None) -> Robot:
     return Robot(
         name=name,
         title=title,
@@ -132,60 +135,112 @@ def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, ra
         source=source,
         link_radius=np.asarray(radius_mm, dtype=float) * 1e-3,
         home=_deg(home_deg),
+        description=description,
     )
 
 
 _KUKA_SIGNS = (-1, 1, 1, -1, 1, -1)
+_KUKA_MACROS = "xacro/kuka_description/"
 _PAPER_SIGNS = (1, -1, -1, 1, -1, 1)
 
 _BUILTIN = {
     "paper6r": lambda: _robot(
-        "paper6r", "Seed-paper 6R (l23 = 315 mm, l35 = 365 mm)",
+        "paper6r",
+        "Seed-paper 6R (l23 = 315 mm, l35 = 365 mm)",
         _opw(0, 0, 0, 0, 315, 365, 0, (0, -90, 90, 0, 0, 0), _PAPER_SIGNS),
-        (-170, -45, -180, -180, -120, -180), (170, 180, 30, 180, 120, 180),
-        (360, 300, 360, 381, 388, 615), "generic",
-        "DH table of Weiss (seed paper); limits: KR 6 limits mapped into the paper's DH zero; "
-        "speeds assumed as KR 6", (60, 50, 45, 40, 35, 30), (0, 90, -170, 0, -100, 90),
+        (-170, -45, -180, -180, -120, -180),
+        (170, 180, 30, 180, 120, 180),
+        (360, 300, 360, 381, 388, 615),
+        "generic",
+        "DH table of Weiss (seed paper); limits: KR 6 limits mapped into the paper's DH zero; speeds assumed as KR 6",
+        (60, 50, 45, 40, 35, 30),
+        (0, 90, -170, 0, -100, 90),
     ),
     "kr6r700sixx": lambda: _robot(
-        "kr6r700sixx", "KUKA KR 6 R700 sixx (Agilus)",
+        "kr6r700sixx",
+        "KUKA KR 6 R700 sixx (Agilus)",
         _opw(25, -35, 0, 400, 315, 365, 80, (0, -90, 0, 0, 0, 0), _KUKA_SIGNS),
-        (-170, -190, -120, -185, -120, -350), (170, 45, 156, 185, 120, 350),
-        (360, 300, 360, 381, 388, 615), "kuka",
+        (-170, -190, -120, -185, -120, -350),
+        (170, 45, 156, 185, 120, 350),
+        (360, 300, 360, 381, 388, 615),
+        "kuka",
         "opw_kinematics makeKukaKR6_R700_sixx; limits and speeds kuka_experimental kr6r700sixx_macro.xacro",
-        (80, 60, 50, 45, 40, 30), (0, -90, 90, 0, 90, 0),
+        (80, 60, 50, 45, 40, 30),
+        (0, -90, 90, 0, 90, 0),
+        _KUKA_MACROS + "kuka_kr6/urdf/kr6r700sixx_macro.xacro",
+    ),
+    "kr6r900sixx": lambda: _robot(
+        "kr6r900sixx",
+        "KUKA KR 6 R900 sixx (Agilus)",
+        _opw(25, -35, 0, 400, 455, 420, 80, (0, -90, 0, 0, 0, 0), _KUKA_SIGNS),
+        (-170, -190, -120, -185, -120, -350),
+        (170, 45, 156, 185, 120, 350),
+        (360, 300, 360, 381, 388, 615),
+        "kuka",
+        "OPW parameters, limits and speeds read off kuka_experimental kr6r900sixx_macro.xacro (rtb-data)",
+        (80, 60, 50, 45, 40, 30),
+        (0, -90, 90, 0, 90, 0),
+        _KUKA_MACROS + "kuka_kr6/urdf/kr6r900sixx_macro.xacro",
+    ),
+    "kr10r1100sixx": lambda: _robot(
+        "kr10r1100sixx",
+        "KUKA KR 10 R1100 sixx (Agilus)",
+        _opw(25, -35, 0, 400, 560, 515, 80, (0, -90, 0, 0, 0, 0), _KUKA_SIGNS),
+        (-170, -190, -120, -185, -120, -350),
+        (170, 45, 156, 185, 120, 350),
+        (360, 300, 360, 381, 388, 615),
+        "kuka",
+        "OPW parameters, limits and speeds read off kuka_experimental kr10r1100sixx_macro.xacro (rtb-data); its speeds equal the KR 6's and are not checked against KUKA's datasheet",
+        (90, 70, 55, 50, 45, 30),
+        (0, -90, 90, 0, 90, 0),
+        _KUKA_MACROS + "kuka_kr10/urdf/kr10r1100sixx_macro.xacro",
     ),
     "kr10r1420": lambda: _robot(
-        "kr10r1420", "KUKA KR 10 R1420",
+        "kr10r1420",
+        "KUKA KR 10 R1420",
         _opw(150, -20, 0, 450, 610, 660, 80, (0, -90, 0, 0, 0, 0), _KUKA_SIGNS),
-        (-170, -185, -137, -185, -120, -350), (170, 65, 163, 185, 120, 350),
-        (220, 210, 270, 381, 311, 492), "kuka",
-        "kuka_experimental opw_parameters_kr10r1420.yaml and kr10r1420_macro.xacro", (120, 90, 70, 60, 50, 40),
+        (-170, -185, -137, -185, -120, -350),
+        (170, 65, 163, 185, 120, 350),
+        (220, 210, 270, 381, 311, 492),
+        "kuka",
+        "kuka_experimental opw_parameters_kr10r1420.yaml and kr10r1420_macro.xacro",
+        (120, 90, 70, 60, 50, 40),
         (0, -90, 90, 0, 90, 0),
     ),
     "irb2400": lambda: _robot(
-        "irb2400", "ABB IRB 2400/10",
+        "irb2400",
+        "ABB IRB 2400/10",
         _opw(100, -135, 0, 615, 705, 755, 85, (0, 0, -90, 0, 0, 0), (1, 1, 1, 1, 1, 1)),
-        (-180, -100, -60, -200, -120, -400), (180, 110, 65, 200, 120, 400),
-        (150, 150, 150, 360, 360, 450), "abb",
+        (-180, -100, -60, -200, -120, -400),
+        (180, 110, 65, 200, 120, 400),
+        (150, 150, 150, 360, 360, 450),
+        "abb",
         "opw_kinematics examples; limits and speeds ros-industrial abb irb2400_macro.xacro",
-        (150, 110, 90, 70, 60, 45), (0, 0, 0, 0, 90, 0),
+        (150, 110, 90, 70, 60, 45),
+        (0, 0, 0, 0, 90, 0),
     ),
     "lrmate200ic": lambda: _robot(
-        "lrmate200ic", "Fanuc LR Mate 200iC",
+        "lrmate200ic",
+        "Fanuc LR Mate 200iC",
         _opw(75, -75, 0, 330, 300, 320, 80, (0, 0, -90, 0, 0, 180), (1, 1, -1, -1, -1, -1)),
-        (-170, -60, -142, -190, -120, -360), (170, 140, 230, 190, 120, 360),
-        (350, 350, 400, 450, 450, 720), "fanuc",
+        (-170, -60, -142, -190, -120, -360),
+        (170, 140, 230, 190, 120, 360),
+        (350, 350, 400, 450, 450, 720),
+        "fanuc",
         "ros-industrial fanuc opw_parameters_lrmate200ic.yaml and lrmate200ic_macro.xacro",
-        (70, 55, 45, 40, 35, 30), (0, 0, 0, 0, -90, 0),
+        (70, 55, 45, 40, 35, 30),
+        (0, 0, 0, 0, -90, 0),
     ),
     "puma560": lambda: _robot(
-        "puma560", "Unimation Puma 560",
+        "puma560",
+        "Unimation Puma 560",
         _opw(0, 20.3, -150.05, 671.83, 431.8, 431.8, 0, (0, -90, 90, 0, 0, 0), (1, -1, -1, 1, -1, 1)),
-        (-160, -110, -135, -266, -100, -266), (160, 110, 135, 266, 100, 266),
-        (180, 180, 180, 180, 180, 180), "generic",
-        "derived from the DH table of Corke's Puma560 (pedestal included), qlim from the same model; "
-        "joint speeds are not published there: 180 deg/s assumed", (90, 70, 50, 40, 35, 30),
+        (-160, -110, -135, -266, -100, -266),
+        (160, 110, 135, 266, 100, 266),
+        (180, 180, 180, 180, 180, 180),
+        "generic",
+        "derived from the DH table of Corke's Puma560 (pedestal included), qlim from the same model; joint speeds are not published there: 180 deg/s assumed",
+        (90, 70, 50, 40, 35, 30),
         (0, 0, 0, 0, -90, 0),
     ),
 }
