@@ -4,10 +4,11 @@ The TCP frame of lift sample i at grid point P_kl is
 ``F_i = (R_C·Rx(180°)·Rz(α0 + λ_i (α1 − α0)), P_kl + λ_i Δz z_C)`` with λ_i = i/N: the tool z axis
 points into the box and at α = 0 the tool x axis is the box's x axis. A lift is *admissible*
 when at every sample the virtual joint is 0, every joint lies inside its limits on one
-continuous 2π branch, no joint moves more than :data:`MAX_SAMPLE_STEP` between samples, and no
+continuous 2π branch, no joint moves more than :data:`MAX_SAMPLE_STEP` between samples, no
 joint turns faster than its maximum speed between samples when the lift runs at the programmed
 speed (this rejects lifts that graze a wrist singularity; the configuration is the same by
-construction: every sample is solved in the same slot).
+construction: every sample is solved in the same slot), and the open fingers keep the task's
+clearance to the tubes still standing while they are among them (:class:`FingerGeometry`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,60 @@ MAX_SAMPLE_STEP = np.radians(45.0)
 """Largest joint change [rad] between two lift samples that is not a jump (wrist flip)."""
 ORIENTATION_SPEED = np.radians(200.0)
 """Programmed rotation speed of LIN motions [rad/s] (KUKA's default $VEL.ORI1)."""
+FINGER_ANGLE_STEP = np.radians(0.5)
+"""Spacing of α [rad] at which the exact check measures the fingers' clearance along a lift."""
+_FAR = 1e3  # padding position of absent neighbours [m]
+
+
+@dataclass(frozen=True)
+class FingerGeometry:
+    """The open fingers among the standing tubes, in the box plane [m].
+
+    Each finger is a rectangle of half sizes ``half`` (along the tool x, along the closing
+    direction y) centred ``offset`` from the tool axis on ±y. ``neighbours`` ``(P, K, 2)`` are the
+    box-plane offsets (along C's x, y) of the tubes still standing when each point is unloaded
+    (k-major order: the later points) that the fingers can come near, padded far away;
+    ``radius`` the tube radius, ``clearance`` the distance required; the fingers are among the
+    tubes while the lift has risen less than ``depth`` (grip depth + clearance).
+    """
+
+    half: tuple[float, float]
+    offset: float
+    neighbours: np.ndarray
+    radius: float
+    clearance: float
+    depth: float
+
+    @classmethod
+    def from_task(cls, task: Task) -> FingerGeometry:
+        g, sc = task.gripper, task.scene
+        offset = sc.tube_radius + g.stroke + g.finger_thickness / 2
+        half = (g.finger_width / 2, g.finger_thickness / 2)
+        near = np.hypot(offset + half[1], half[0]) + sc.tube_radius + sc.clearance  # farther tubes never come within the clearance
+        idx = task.grid_indices()
+        rings = [int(np.ceil(near / p)) for p in task.pitch]
+        di, dj = np.meshgrid(np.arange(-rings[0], rings[0] + 1), np.arange(-rings[1], rings[1] + 1), indexing="ij")
+        steps = np.stack([di.ravel(), dj.ravel()], axis=-1)
+        steps = steps[np.hypot(steps[:, 0] * task.pitch[0], steps[:, 1] * task.pitch[1]) < near]
+        steps = steps[np.any(steps != 0, axis=1)]
+        other = idx[:, None, :] + steps[None]  # (P, K, 2)
+        inside = np.all((other >= 0) & (other < np.array(task.count)), axis=-1)
+        later = other[..., 0] * task.count[1] + other[..., 1] > (idx[:, 0] * task.count[1] + idx[:, 1])[:, None]
+        neighbours = np.where((inside & later)[..., None], steps * np.array(task.pitch), _FAR)
+        return cls(half, offset, neighbours.reshape(len(idx), len(steps), 2), sc.tube_radius, sc.clearance, g.grip_depth + sc.clearance)
+
+    def clearance_at(self, point: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """Distance [m] ``(..., S)`` from the open fingers to the nearest standing tube's surface,
+        for grid points ``point`` ``(...)`` and angles ``alpha`` ``(..., S)``; large where none is near."""
+        n = self.neighbours[np.asarray(point)][..., None, :, :]  # (..., 1, K, 2)
+        alpha = np.asarray(alpha, dtype=float)[..., None]
+        # tool x and y in the box plane at α: (cos α, −sin α) and (−sin α, −cos α)
+        u = n[..., 0] * np.cos(alpha) - n[..., 1] * np.sin(alpha)
+        v = -n[..., 0] * np.sin(alpha) - n[..., 1] * np.cos(alpha)
+        dx = np.maximum(np.abs(u) - self.half[0], 0.0)
+        dy = np.maximum(np.abs(np.abs(v) - self.offset) - self.half[1], 0.0)  # the nearer finger of the two
+        d = np.hypot(dx, dy) - self.radius
+        return d.min(axis=-1) if d.shape[-1] else np.full(d.shape[:-1], _FAR)
 
 
 @dataclass(frozen=True)
@@ -44,6 +99,7 @@ class LiftGeometry:
     height: float
     T_tcp_flange: np.ndarray
     speed: float
+    fingers: FingerGeometry
 
     @classmethod
     def from_task(cls, task: Task) -> LiftGeometry:
@@ -62,7 +118,28 @@ class LiftGeometry:
             height=task.lift_height,
             T_tcp_flange=inverse(task.T_flange_tcp),
             speed=task.scene.speed,
+            fingers=FingerGeometry.from_task(task),
         )
+
+    @property
+    def finger_zone(self) -> float:
+        """The lift fraction λ below which the open fingers are among the tubes."""
+        return min(1.0, self.fingers.depth / self.height)
+
+    def finger_excess(self, point: np.ndarray, alpha0: np.ndarray, alpha1: np.ndarray) -> np.ndarray:
+        """Exact clearance [m] ``(B,)`` of the open fingers to the standing tubes while they are
+        among them (the lift's first :attr:`finger_zone`), at α spaced by :data:`FINGER_ANGLE_STEP`,
+        less the required clearance (< 0: too close)."""
+        alpha0, alpha1 = np.asarray(alpha0, dtype=float), np.asarray(alpha1, dtype=float)
+        zone = self.finger_zone
+        n = max(int(np.ceil(np.abs(alpha1 - alpha0).max(initial=0.0) * zone / FINGER_ANGLE_STEP)), 1)
+        lam = np.linspace(0.0, zone, n + 1)
+        return self.fingers.clearance_at(point, alpha0[:, None] + lam * (alpha1 - alpha0)[:, None]).min(axis=-1) - self.fingers.clearance
+
+    def sample_finger_excess(self, point: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """:meth:`finger_excess` ``(..., S)`` at each sample (α ``(..., S)``); large above the finger zone."""
+        inside = self.lam < self.finger_zone + 1e-12
+        return np.where(inside, self.fingers.clearance_at(point, alpha) - self.fingers.clearance, _FAR)
 
     def sample_alphas(self, alpha0: np.ndarray, alpha1: np.ndarray) -> np.ndarray:
         """α at every sample ``(..., S)`` for lift end angles ``(...)`` [rad]."""
@@ -123,6 +200,8 @@ class LiftResult(NamedTuple):
     jump: np.ndarray
     speed: np.ndarray
     sample_margin: np.ndarray
+    finger: np.ndarray
+    sample_finger: np.ndarray
 
 
 def solve_samples(robot: Robot, geometry: LiftGeometry, point, alpha, config) -> VirtualSolution:
@@ -131,9 +210,9 @@ def solve_samples(robot: Robot, geometry: LiftGeometry, point, alpha, config) ->
     return inverse_virtual_detail(robot.opw, geometry.flange_poses(point, alpha), config)
 
 
-def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray) -> LiftResult:
-    """Exact checks of lifts from their sample solutions (batch ``(B, S)``) and the times
-    between samples ``(B, S − 1)`` [s]."""
+def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray, finger: np.ndarray, sample_finger: np.ndarray) -> LiftResult:
+    """Exact checks of lifts from their sample solutions (batch ``(B, S)``), the times between
+    samples ``(B, S − 1)`` [s] and the fingers' clearance margins ``(B,)``, ``(B, S)`` [m]."""
     q = robot.branch_path(solution.q)
     sample_margin = robot.limit_margin(q).min(axis=-1)
     margin = sample_margin.min(axis=-1)
@@ -143,5 +222,5 @@ def check_lifts(robot: Robot, solution: VirtualSolution, durations: np.ndarray) 
     rate = steps / (np.asarray(durations)[..., None] * robot.max_speed)
     speed = rate.max(axis=(-1, -2)) if steps.size else np.zeros(q.shape[:-2])
     slack = np.abs(solution.v).max(axis=-1)
-    admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP) & (speed <= 1.0)
-    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump, speed, sample_margin)
+    admissible = (slack == 0.0) & (violation == 0.0) & (jump <= MAX_SAMPLE_STEP) & (speed <= 1.0) & (finger >= 0.0)
+    return LiftResult(q, solution.v, admissible, slack, violation, margin, jump, speed, sample_margin, finger, sample_finger)

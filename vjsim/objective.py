@@ -20,6 +20,11 @@ for joint limits. The joint-limit distance is taken on the circle: with u = angl
 range centre in (−π, π] and half-width h, d = max(0, |u| − h); |u| is smoothed at u = ±π (the
 point opposite the range, where the two limits meet) so that d stays C² across the wrap.
 
+Where the task's fingers come near the tubes still standing (a tight pitch), each sample in the
+finger zone adds ½ p_ε(c − d_i)² for its fingers' clearance d_i to them (c the required
+clearance, :func:`finger_cost`): a constraint on α like the joint limits, and like them a
+function of that sample's α alone.
+
 The optimiser needs only the sample costs g_i(α_i): f's gradient and Hessian follow from their
 first and second derivatives in the single angle α_i, which :func:`lift_derivatives` takes by
 central differences — three batched evaluations per iterate, for all points at once.
@@ -70,6 +75,13 @@ def sample_cost(robot: Robot, solution: VirtualSolution, weight: float = LIMIT_W
     axis = smooth_plus(solution.axis_excess, SMOOTHING_LENGTH)
     d = smooth_limit_distance(robot, solution.q)
     return 0.5 * (reach * reach + axis * axis + weight * np.sum(d * d, axis=-1))
+
+
+def finger_cost(excess: np.ndarray) -> np.ndarray:
+    """½ p_ε(−c)² per sample for the open fingers' clearance beyond the required one, ``excess`` [m]
+    ``(...)`` (< 0: too close): the fingers' share of g_i, in the units of the reach term."""
+    d = smooth_plus(-np.asarray(excess, dtype=float), SMOOTHING_LENGTH)
+    return 0.5 * d * d
 
 
 def lift_weights(lam: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ import numpy as np
 
 from .geometry import TWO_PI, wrap_angle
 from .lift import MAX_SAMPLE_STEP, LiftGeometry, LiftResult, check_lifts, solve_samples
-from .objective import DIFFERENCE_STEP, lift_derivatives, sample_cost
+from .objective import DIFFERENCE_STEP, finger_cost, lift_derivatives, sample_cost
 from .robots import Robot
 
 _BLOCK = 2048  # lifts per evaluation block: keeps temporaries small and reused
@@ -83,9 +83,11 @@ def evaluate(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config
         block = slice(i, i + _BLOCK)
         alpha = geometry.sample_alphas(alpha0[block], alpha1[block])
         solution = solve_samples(robot, geometry, point[block], alpha, config[block])
-        results.append(check_lifts(robot, solution, geometry.durations(alpha)))
+        sample_finger = geometry.sample_finger_excess(point[block], alpha)
+        finger = geometry.finger_excess(point[block], alpha0[block], alpha1[block])
+        results.append(check_lifts(robot, solution, geometry.durations(alpha), finger, sample_finger))
         if with_cost:
-            costs.append(sample_cost(robot, solution).sum(axis=-1))
+            costs.append((sample_cost(robot, solution) + finger_cost(sample_finger)).sum(axis=-1))
     result = _concat_results(results)
     return (result, np.concatenate(costs)) if with_cost else result
 
@@ -96,7 +98,7 @@ def _cost_function(robot: Robot, geometry: LiftGeometry, point, config):
         for i in range(0, len(alpha), _BLOCK):
             block = slice(i, i + _BLOCK)
             solution = solve_samples(robot, geometry, point[block], alpha[block], config[block])
-            out[block] = sample_cost(robot, solution)
+            out[block] = sample_cost(robot, solution) + finger_cost(geometry.sample_finger_excess(point[block], alpha[block]))
         return out
 
     return cost
@@ -135,7 +137,7 @@ def newton(robot: Robot, geometry: LiftGeometry, point, alpha0, alpha1, config, 
 
 def _reach_score(result: LiftResult) -> np.ndarray:
     """Signed joint-limit margin of lifts that the arm reaches without a jump or an overspeed; −inf otherwise."""
-    ok = (result.slack == 0.0) & (result.jump <= MAX_SAMPLE_STEP) & (result.speed <= 1.0)
+    ok = (result.slack == 0.0) & (result.jump <= MAX_SAMPLE_STEP) & (result.speed <= 1.0) & (result.finger >= 0.0)
     return np.where(ok, result.margin, -np.inf)
 
 
@@ -277,7 +279,7 @@ def _sweep(robot, geometry, points, alpha_taught, step, config):
         rows = np.flatnonzero(np.repeat(hard, n))
         cost = _cost_function(robot, geometry, lifts[rows], np.full(len(rows), config))
         f[hard] = cost(geometry.sample_alphas(alpha[rows], alpha[rows])).sum(axis=-1).reshape(-1, n)
-    tables = (result.v == 0.0).reshape(shape), result.sample_margin.reshape(shape)
+    tables = ((result.v == 0.0) & (result.sample_finger >= 0.0)).reshape(shape), result.sample_margin.reshape(shape)
     return grid, result, f, tables
 
 

@@ -23,6 +23,7 @@ from .optimize import GridSolution
 from .task import Task, task_from_dict
 
 SCHEMA = "vjsim.program/1"
+FINGER_CAP = 1.0  # [m] the finger clearance recorded where no tube is near
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,9 @@ class ProgramPoint:
     """One grid point's lift: ``poses`` ``(S, 4, 4)`` T_base_tcp [m] (sample 0 at the grid point)
     and ``q`` ``(S, 6)`` joint values to command [rad]; ``alpha`` (α0, α1) [rad]; ``slack`` max |v| [m];
     ``limit_violation`` and ``margin`` [rad]; ``jump`` the largest joint step between samples
-    [rad] and ``speed`` the largest joint speed between samples as a fraction of the maximum."""
+    [rad] and ``speed`` the largest joint speed between samples as a fraction of the maximum;
+    ``finger`` the open fingers' clearance to the standing tubes beyond the required one [m]
+    (< 0: too close; capped at :data:`FINGER_CAP` where no tube is near)."""
 
     index: tuple[int, int]
     config: int
@@ -43,6 +46,7 @@ class ProgramPoint:
     q: np.ndarray
     jump: float = 0.0
     speed: float = 0.0
+    finger: float = FINGER_CAP
 
     def reason(self) -> str:
         """Why the lift is not admissible, in words (empty when it is)."""
@@ -57,6 +61,8 @@ class ProgramPoint:
             parts.append(f"a joint jumps {np.degrees(self.jump):.0f} deg between samples")
         if self.speed > 1:
             parts.append(f"a joint at {self.speed:.1f}x its maximum speed")
+        if self.finger < 0:
+            parts.append(f"the open fingers come {-self.finger * 1e3:.2f} mm inside the clearance of a standing tube at every alpha tried")
         return ", ".join(parts) or "rejected by the optimiser"
 
 
@@ -97,6 +103,7 @@ def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, be
             q=r.q[i],
             jump=float(r.jump[i]),
             speed=float(r.speed[i]),
+            finger=float(min(r.finger[i], FINGER_CAP)),
         )
         for i in range(len(indices))
     ]
@@ -121,6 +128,7 @@ def program_to_dict(program: Program) -> dict[str, Any]:
                 "margin": p.margin,
                 "jump": p.jump,
                 "speed": p.speed,
+                "finger": p.finger,
                 "poses": p.poses.tolist(),
                 "q": p.q.tolist(),
             }
@@ -190,6 +198,8 @@ def read_program(path: str | Path) -> Program:
     if _field(data, "robot", source) != task.robot:
         raise InputError(f"robot {data['robot']!r} differs from task.robot {task.robot!r}", source=source, key="robot")
     T_flange_tcp = _array(_field(data, "T_flange_tcp", source), (4, 4), source, "T_flange_tcp")
+    if not np.allclose(T_flange_tcp, task.T_flange_tcp, rtol=0.0, atol=1e-9):
+        raise InputError("disagrees with task.tool (the program would run another TCP than the one it was planned for)", source=source, key="T_flange_tcp")
     raw_points = _field(data, "points", source)
     if not isinstance(raw_points, list) or len(raw_points) != task.n_points:
         raise InputError(f"expected a list of {task.n_points} points (task.box.count)", source=source, key="points")
@@ -221,6 +231,7 @@ def read_program(path: str | Path) -> Program:
                 margin=_scalar(_field(raw, "margin", source, key), source, key + "margin"),
                 jump=_scalar(raw.get("jump", 0.0), source, key + "jump"),
                 speed=_scalar(raw.get("speed", 0.0), source, key + "speed"),
+                finger=_scalar(raw.get("finger", FINGER_CAP), source, key + "finger"),
                 poses=_array(_field(raw, "poses", source, key), (S, 4, 4), source, key + "poses"),
                 q=_array(_field(raw, "q", source, key), (S, 6), source, key + "q"),
             )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -43,14 +43,41 @@ class Obstacle:
 class Scene:
     """The simulated cell around the lifts [m, m/s]: tubes stand on the box floor with their tops
     at the grid points; walls rise ``wall_height`` above the floor, ``wall_margin`` outside the
-    outer tubes' axes; ``speed`` is the programmed Cartesian speed of LIN motions."""
+    outer tubes' axes; ``speed`` is the programmed Cartesian speed of LIN motions; ``clearance``
+    the smallest distance allowed between bodies that must not touch; ``pedestal`` the full
+    sizes (x, y, z) of the box the robot stands on, its top centred under the robot's mounting
+    plane, or None for no pedestal."""
 
     tube_radius: float = 0.006
     tube_height: float = 0.08
     wall_height: float = 0.06
     wall_margin: float = 0.015
     speed: float = 0.25
+    clearance: float = 0.001
+    pedestal: tuple[float, float, float] | None = (0.3, 0.3, 0.4)
     obstacles: tuple[Obstacle, ...] = ()
+
+
+@dataclass(frozen=True)
+class Gripper:
+    """A two-finger parallel gripper on the flange, gripping the tube from the side [m].
+
+    In the TCP frame (z into the box, the TCP at the tube top's centre) the fingers close along
+    y: each is ``finger_width`` along x, ``finger_thickness`` along y and ``finger_length`` along
+    z, its tip ``grip_depth`` below the tube top, and opens ``stroke`` beyond the tube radius.
+    The housing ``body`` (full sizes x, y, z) sits on the fingers' roots, centred on the tool
+    axis; an adapter joins it to the flange. The defaults are a miniature pneumatic parallel
+    gripper of the Schunk MPG-plus 20 / Festo DHPS-6 class (housing about 60 × 40 × 50 mm,
+    2–3 mm stroke per jaw) with 3 mm aluminium fingers: it grips 12 mm lab tubes 12 mm below
+    the rim and, open, leaves 3 mm to the neighbours of a 20 mm pitch at any α.
+    """
+
+    body: tuple[float, float, float] = (0.06, 0.04, 0.05)
+    finger_length: float = 0.025
+    finger_width: float = 0.008
+    finger_thickness: float = 0.003
+    stroke: float = 0.002
+    grip_depth: float = 0.012
 
 
 @dataclass(frozen=True)
@@ -75,6 +102,7 @@ class Task:
     lift_steps: int
     lift_alpha: float
     scene: Scene = Scene()
+    gripper: Gripper = Gripper()
     place_xyz: tuple[float, float, float] | None = None
     place_abc: tuple[float, float, float] | None = None
     source: str = "<task>"
@@ -116,8 +144,11 @@ class Task:
                 "wall_height": self.scene.wall_height,
                 "wall_margin": self.scene.wall_margin,
                 "speed": self.scene.speed,
+                "clearance": self.scene.clearance,
+                "pedestal": "none" if self.scene.pedestal is None else list(self.scene.pedestal),
                 "obstacle": [{"xyz": list(o.xyz), "abc": list(o.abc), "size": list(o.size)} for o in self.scene.obstacles],
             },
+            "gripper": {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self.gripper).items()},
         } | ({} if self.place_xyz is None else {"place": {"xyz": list(self.place_xyz), "abc": list(self.place_abc)}})
 
 
@@ -254,6 +285,7 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     read.no_more(lift, "lift", ["height", "steps", "alpha"])
 
     scene = _parse_scene(read, read.table(data, "scene", required=False), scale_length, scale_angle)
+    gripper = _parse_gripper(read, read.table(data, "gripper", required=False), scale_length)
     place = dict(read.table(data, "place", required=False))
     place_xyz = place_abc = None
     if place or "place" in raw:
@@ -261,9 +293,9 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
         place_abc = tuple(x * scale_angle for x in read.vector(place, "abc", "place.abc", 3, default=(0.0, 0.0, 0.0)))
         read.no_more(place, "place", ["xyz", "abc"])
 
-    read.no_more(data, "", ["name", "robot", "config", "tool", "box", "lift", "scene", "place"])
+    read.no_more(data, "", ["name", "robot", "config", "tool", "box", "lift", "scene", "gripper", "place"])
     L, A = scale_length, scale_angle
-    return Task(
+    task = Task(
         name=name.strip(),
         robot=robot,
         config=config,
@@ -277,23 +309,65 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
         lift_steps=steps,
         lift_alpha=alpha * A,
         scene=scene,
+        gripper=gripper,
         place_xyz=place_xyz,
         place_abc=place_abc,
         source=source,
     )
+    _check_geometry(task, read)
+    return task
 
 
-_SCENE_KEYS = ["tube_radius", "tube_height", "wall_height", "wall_margin", "speed", "obstacle"]
+def _check_geometry(task: Task, read: _Reader) -> None:
+    """Refuse cells that cannot work whatever the program: walls inside the tubes, tubes that
+    overlap, fingers that cannot pass between the tubes, a gripper longer than the tool."""
+    sc, g = task.scene, task.gripper
+    if sc.wall_margin < sc.tube_radius + sc.clearance:
+        raise read.fail("scene.wall_margin", f"{sc.wall_margin * 1e3:g} mm puts the walls within the clearance of the outer tubes "
+                        f"(tube_radius {sc.tube_radius * 1e3:g} mm + clearance {sc.clearance * 1e3:g} mm)")  # fmt: skip
+    if sc.wall_height > sc.tube_height:
+        raise read.fail("scene.wall_height", f"{sc.wall_height * 1e3:g} mm: walls higher than the tubes (tube_height {sc.tube_height * 1e3:g} mm) hide them from the gripper")
+    pitch = min(task.pitch[i] for i in range(2) if task.count[i] > 1) if max(task.count) > 1 else math.inf
+    if pitch < 2 * sc.tube_radius + sc.clearance:
+        raise read.fail("box.pitch", f"{pitch * 1e3:g} mm: tubes of radius {sc.tube_radius * 1e3:g} mm overlap or touch (clearance {sc.clearance * 1e3:g} mm)")
+    if g.grip_depth > sc.tube_height:
+        raise read.fail("gripper.grip_depth", f"{g.grip_depth * 1e3:g} mm is deeper than the tube ({sc.tube_height * 1e3:g} mm)")
+    if g.grip_depth + sc.clearance > g.finger_length:
+        raise read.fail("gripper.grip_depth", f"{g.grip_depth * 1e3:g} mm: the housing would come within the clearance of the tube tops "
+                        f"(finger_length {g.finger_length * 1e3:g} mm)")  # fmt: skip
+    top = task.T_flange_tcp @ np.array([0.0, 0.0, g.grip_depth - g.finger_length - g.body[2], 1.0])
+    if top[2] < 0.0:
+        raise read.fail("tool.xyz", f"the gripper ({1e3 * (g.finger_length - g.grip_depth + g.body[2]):g} mm from the tube top to the housing top) "
+                        f"does not fit between the flange and the TCP")  # fmt: skip
+
+
+_SCENE_KEYS = ["tube_radius", "tube_height", "wall_height", "wall_margin", "speed", "clearance", "pedestal", "obstacle"]
+_GRIPPER_KEYS = ["body", "finger_length", "finger_width", "finger_thickness", "stroke", "grip_depth"]
+
+
+def _parse_gripper(read: _Reader, table: dict, L: float) -> Gripper:
+    """The optional [gripper] table (lengths in units of L m)."""
+    table = dict(table)
+    default = Gripper()
+    body = tuple(x * L for x in read.vector(table, "body", "gripper.body", 3, default=tuple(x / L for x in default.body), positive=True))
+    values = {key: read.number(table, key, f"gripper.{key}", getattr(default, key) / L, positive=True) * L for key in _GRIPPER_KEYS[1:]}
+    read.no_more(table, "gripper", _GRIPPER_KEYS)
+    return Gripper(body=body, **values)
 
 
 def _parse_scene(read: _Reader, table: dict, L: float, A: float) -> Scene:
     """The optional [scene] table and its [[scene.obstacle]] array (lengths in units of L m)."""
     table = dict(table)
     default = Scene()
-    values = {
-        key: read.number(table, key, f"scene.{key}", getattr(default, key) / L, positive=True) * L
-        for key in ("tube_radius", "tube_height", "wall_height", "wall_margin", "speed")
-    }
+    values = {key: read.number(table, key, f"scene.{key}", getattr(default, key) / L, positive=True) * L for key in ("tube_radius", "tube_height", "wall_height", "wall_margin", "speed", "clearance")}
+    pedestal = default.pedestal
+    if table.get("pedestal") == "none":
+        table.pop("pedestal")
+        pedestal = None
+    elif "pedestal" in table and isinstance(table["pedestal"], str):
+        raise read.fail("scene.pedestal", f'expected an array of 3 numbers > 0 or "none", got {_kind(table["pedestal"])}')
+    else:
+        pedestal = tuple(x * L for x in read.vector(table, "pedestal", "scene.pedestal", 3, default=tuple(x / L for x in default.pedestal), positive=True))
     raw_obstacles = table.pop("obstacle", [])
     if not isinstance(raw_obstacles, list):
         raise read.fail("scene.obstacle", f"expected an array of tables ([[scene.obstacle]]), got {_kind(raw_obstacles)}")
@@ -309,7 +383,7 @@ def _parse_scene(read: _Reader, table: dict, L: float, A: float) -> Scene:
         read.no_more(raw, key, ["xyz", "abc", "size"])
         obstacles.append(Obstacle(tuple(x * L for x in xyz), tuple(x * A for x in abc), tuple(x * L for x in size)))
     read.no_more(table, "scene", _SCENE_KEYS)
-    return Scene(**values, obstacles=tuple(obstacles))
+    return Scene(**values, pedestal=pedestal, obstacles=tuple(obstacles))
 
 
 def load_task(path: str | Path) -> Task:
