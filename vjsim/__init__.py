@@ -5,4 +5,4 @@ from .robots import Robot, load_robot, robot_names
 
 __version__ = "0.1.0"
 
-__all__ = ["EnvironmentUnsupported", "InputError", "Robot", "VjsimError", "load_robot", "robot_names", "__version__"]
+__all__ = ["EnvironmentUnsupported", "InputError", "Robot", "VjsimError", "__version__", "load_robot", "robot_names"]

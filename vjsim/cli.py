@@ -85,11 +85,12 @@ def _print_validate(outcome, seconds: float) -> None:
 def _cmd_optimize(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
     from .pipeline import run_optimize
+    from .robots import load_robot
     from .task import load_task
 
     task = load_task(args.task)
     out_dir = prepare_output_dir(args.out)
-    outcome = run_optimize(task, out_dir, plots=not args.no_plots)
+    outcome = run_optimize(task, load_robot(task.robot), out_dir, plots=not args.no_plots)
     _print_optimize(outcome)
     program = outcome.program
     if args.strict and program.admissible < len(program.points):
@@ -99,30 +100,40 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _step(args: argparse.Namespace) -> float:
-    if not np.isfinite(args.step_mm) or args.step_mm <= 0:
-        raise InputError(f"expected a step > 0 mm, got {args.step_mm}", key="--step-mm")
+    if not np.isfinite(args.step_mm) or args.step_mm < 0.01:
+        raise InputError(f"expected a step of at least 0.01 mm, got {args.step_mm}", key="--step-mm")
     return args.step_mm * 1e-3
+
+
+def _clearance(args: argparse.Namespace, step: float) -> float | None:
+    """The --clearance override [m], or None for the task's."""
+    if args.clearance is None:
+        return None
+    if not np.isfinite(args.clearance) or args.clearance * 1e-3 < step:
+        raise InputError(f"expected a clearance of at least the step ({step * 1e3:g} mm), got {args.clearance}", key="--clearance")
+    return args.clearance * 1e-3
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .files import prepare_output_dir
-    from .pipeline import program_with_task, run_validate
+    from .pipeline import check_cell_task, run_validate
     from .program import read_program
+    from .robots import load_robot
     from .task import load_task
 
     step = _step(args)
+    clearance = _clearance(args, step)
     program = read_program(args.program)
-    if args.task:
-        program = program_with_task(program, load_task(args.task), args.task)
+    cell_task = check_cell_task(program, load_task(args.task)) if args.task else None
     folder = Path(args.program).parent
     report = Path(args.report) if args.report else folder / "report.json"
     junit = Path(args.junit) if args.junit else folder / "junit.xml"
     for path, option in ((report, "--report"), (junit, "--junit")):
         prepare_output_dir(path.parent, option)
     start = time.perf_counter()
-    outcome = run_validate(program, report, junit, step)
+    outcome = run_validate(program, load_robot(program.robot), report, junit, step, cell_task, clearance)
     _print_validate(outcome, time.perf_counter() - start)
     return EXIT_OK if outcome.replay.passed else EXIT_CHECK_FAILED
 
@@ -164,26 +175,30 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from .gl import select_backend
 
     backend = select_backend(args.gl)  # before anything imports mujoco
-    from .pipeline import load_statuses, program_with_task
+    from dataclasses import replace
+
+    from .pipeline import check_cell_task, load_statuses
     from .program import read_program
     from .render import check_video_path, render_video
+    from .robots import load_robot
     from .task import load_task
 
     program = read_program(args.program)
     if args.task:
-        program = program_with_task(program, load_task(args.task), args.task)
+        program = replace(program, task=check_cell_task(program, load_task(args.task)))
+    robot = load_robot(program.robot)
     options = _render_options(args, len(program.points))
     out = check_video_path(Path(args.out))
     from .files import prepare_output_dir
 
     prepare_output_dir(out.parent, "--out")
-    statuses, note = load_statuses(program, Path(args.report) if args.report else Path(args.program).parent / "report.json")
+    statuses, note = load_statuses(program, robot, Path(args.report) if args.report else Path(args.program).parent / "report.json")
     if note:
         print(note)
     stills = Path(args.stills) if args.stills else None
     if stills:
         prepare_output_dir(stills, "--stills")
-    stats = render_video(program, statuses, out, options, stills)
+    stats = render_video(program, robot, statuses, out, options, stills)
     _print_render(stats, backend, out)
     return EXIT_OK
 
@@ -193,16 +208,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .task import load_task
 
     step = _step(args)
+    clearance = _clearance(args, step)
     task = load_task(args.task)
     backend, skipped = _video_backend(args)  # before the replay imports mujoco
     from .pipeline import run_optimize, run_validate
     from .report import point_statuses
+    from .robots import load_robot
 
+    robot = load_robot(task.robot)
     out_dir = prepare_output_dir(args.out)
-    optimized = run_optimize(task, out_dir, plots=not args.no_plots)
+    optimized = run_optimize(task, robot, out_dir, plots=not args.no_plots)
     _print_optimize(optimized)
     start = time.perf_counter()
-    validated = run_validate(optimized.program, out_dir / "report.json", out_dir / "junit.xml", step)
+    validated = run_validate(optimized.program, robot, out_dir / "report.json", out_dir / "junit.xml", step, clearance=clearance)
     _print_validate(validated, time.perf_counter() - start)
     if backend is None:
         print(f"video skipped: {skipped}")
@@ -211,7 +229,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         options = _render_options(args, len(optimized.program.points))
         out = out_dir / "unload.mp4"
-        stats = render_video(optimized.program, point_statuses(validated.report), out, options, out_dir / "stills")
+        stats = render_video(optimized.program, robot, point_statuses(validated.report), out, options, out_dir / "stills")
         _print_render(stats, backend, out)
     return EXIT_OK if validated.replay.passed else EXIT_CHECK_FAILED
 
@@ -244,14 +262,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .krl import KrlOptions, export_krl
     from .pipeline import run_optimize, run_validate
     from .report import point_statuses
+    from .robots import load_robot
 
     start = time.perf_counter()
     task = load_task(builtin_task_path("paper_box"))
+    robot = load_robot(task.robot)
     print(f"vjsim demo: the seed paper's box ({task.count[0]} x {task.count[1]} tubes, {task.robot}) through every stage, into {out}")
-    optimized = run_optimize(task, out, plots=True)
+    optimized = run_optimize(task, robot, out, plots=True)
     program = optimized.program
     t_validate = time.perf_counter()
-    validated = run_validate(program, out / "report.json", out / "junit.xml", 1e-3)
+    validated = run_validate(program, robot, out / "report.json", out / "junit.xml", 1e-3)
     t_validate = time.perf_counter() - t_validate
     files = optimized.files + validated.files + export_krl(program, prepare_output_dir(out / "krl"), KrlOptions(name=task.name))
     video = f"skipped: {skipped}"
@@ -263,8 +283,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         k = int(np.argmax(ok.sum(axis=1)))  # the row with the most admissible points, in real time
         row = RenderOptions(realtime=True, points=tuple(range(k * task.count[1], (k + 1) * task.count[1])), quiet=args.quiet)
         box = RenderOptions(frames_per_motion=2, max_frames=600, quiet=args.quiet)
-        frames = render_video(program, statuses, out / "row.mp4", row).frames
-        frames += render_video(program, statuses, out / "unload.mp4", box, out / "stills").frames
+        frames = render_video(program, robot, statuses, out / "row.mp4", row).frames
+        frames += render_video(program, robot, statuses, out / "unload.mp4", box, out / "stills").frames
         files += [out / "row.mp4", out / "unload.mp4", out / "stills" / "first_frame.png", out / "stills" / "overview.png"]
         video = f"{frames} frames with MUJOCO_GL={backend}: row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
     summary = validated.report["summary"]
@@ -321,10 +341,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     validate = sub.add_parser("validate", help="replay a program in MuJoCo and check every step; write report.json and junit.xml")
     validate.add_argument("program", help="program.json")
-    validate.add_argument("--task", help="take the scene from this task file (it must match the program's robot, tool, box and lift)")
+    validate.add_argument("--task", help="validate in this task's cell (same robot, tool, box and lift; the report lists what else differs)")
     validate.add_argument("--report", help="report file (default: report.json next to the program)")
     validate.add_argument("--junit", help="JUnit XML file (default: junit.xml next to the program)")
-    validate.add_argument("--step-mm", type=float, default=1.0, help="LIN interpolation step in mm (default 1)")
+    validate.add_argument("--step-mm", type=float, default=1.0, help="largest travel of any body point between two checked samples, mm (default 1)")
+    validate.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's scene.clearance, 1)")
     validate.set_defaults(run=_cmd_validate)
 
     export = sub.add_parser("export", help="export a program as KUKA KRL (.src and .dat)")
@@ -357,7 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--no-video", action="store_true", help="skip the video")
-    run.add_argument("--step-mm", type=float, default=1.0, help="LIN interpolation step in mm (default 1)")
+    run.add_argument("--step-mm", type=float, default=1.0, help="largest travel of any body point between two checked samples, mm (default 1)")
+    run.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's)")
     _add_video_options(run)
     run.set_defaults(run=_cmd_run)
     return parser

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +18,7 @@ from .program import Program, build_program, write_program
 from .replay import Replay, replay_program
 from .report import SCHEMA as REPORT_SCHEMA
 from .report import junit_xml, point_statuses, report_dict, write_report
-from .robots import load_robot
+from .robots import Robot
 from .task import Task
 
 PLOT_FILES = ("workspace_map.png", "reachability_before.png", "reachability_after.png", "orientation_field.png")
@@ -35,9 +35,8 @@ class OptimizeOutcome:
     files: list[Path] = field(default_factory=list)
 
 
-def optimize_task(task: Task, options: OptimizerOptions | None = None) -> OptimizeOutcome:
-    """Optimise a task in memory (nothing written)."""
-    robot = load_robot(task.robot)
+def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = None) -> OptimizeOutcome:
+    """Optimise a task for its ``robot`` (resolved by the caller) in memory (nothing written)."""
     geometry = LiftGeometry.from_task(task)
     start = time.perf_counter()
     before = taught_program(robot, geometry, task.config, task.lift_alpha)
@@ -46,9 +45,9 @@ def optimize_task(task: Task, options: OptimizerOptions | None = None) -> Optimi
     return OptimizeOutcome(build_program(task, geometry, solution, before), before, seconds)
 
 
-def run_optimize(task: Task, out_dir: Path, plots: bool = True) -> OptimizeOutcome:
+def run_optimize(task: Task, robot: Robot, out_dir: Path, plots: bool = True) -> OptimizeOutcome:
     """Optimise and write ``out_dir/program.json`` and, unless ``plots`` is False, the four PNGs."""
-    outcome = optimize_task(task)
+    outcome = optimize_task(task, robot)
     program = outcome.program
     path = out_dir / "program.json"
     write_program(program, path)
@@ -56,7 +55,6 @@ def run_optimize(task: Task, out_dir: Path, plots: bool = True) -> OptimizeOutco
     if plots:
         from . import plots as figures
 
-        robot = load_robot(task.robot)
         before = outcome.before.result
         after_slack = np.array([p.slack for p in program.points])
         after_ok = np.array([p.admissible for p in program.points])
@@ -77,8 +75,9 @@ class ValidateOutcome:
     files: list[Path] = field(default_factory=list)
 
 
-def program_with_task(program: Program, task: Task, source: str) -> Program:
-    """The program with its scene taken from ``task``, which must describe the same robot, tool, box and lift."""
+def check_cell_task(program: Program, task: Task) -> Task:
+    """``task`` as the cell to validate ``program`` in: it must describe the same robot, tool, box and lift
+    (its scene, gripper, obstacles and drop-off may differ: the report lists what does)."""
     mine, theirs = program.task, task
     pairs = {
         "robot": (mine.robot, theirs.robot),
@@ -90,26 +89,27 @@ def program_with_task(program: Program, task: Task, source: str) -> Program:
     for key, (a, b) in pairs.items():
         same = a == b if isinstance(a, str) or key == "box.count" else np.allclose(np.hstack(a), np.hstack(b), rtol=0, atol=1e-9)
         if not same:
-            raise InputError("does not match the program (compare the task embedded in program.json)", source=source, key=key)
-    return replace(program, task=replace(task, name=mine.name, config=mine.config, lift_alpha=mine.lift_alpha))
+            raise InputError("does not match the program (compare the task embedded in program.json)", source=task.source, key=key)
+    return task
 
 
-def run_validate(program: Program, report_path: Path, junit_path: Path, step: float) -> ValidateOutcome:
-    """Replay the program in MuJoCo and write the report and JUnit files."""
-    replay = replay_program(program, step)
-    report = report_dict(program, replay, step)
+def run_validate(program: Program, robot: Robot, report_path: Path, junit_path: Path, step: float, task: Task | None = None,
+                 clearance: float | None = None) -> ValidateOutcome:  # fmt: skip
+    """Replay the program in MuJoCo (in its own cell, or ``task``'s) and write the report and JUnit files."""
+    replay = replay_program(program, robot, step, task=task, clearance=clearance)
+    report = report_dict(program, replay)
     write_report(report, report_path)
     write_text(junit_path, junit_xml(report))
     return ValidateOutcome(replay, report, [report_path, junit_path])
 
 
-def load_statuses(program: Program, report_path: Path) -> tuple[list[str], str | None]:
+def load_statuses(program: Program, robot: Robot, report_path: Path) -> tuple[list[str], str | None]:
     """Results per grid point from a report.json of this program, or from a fresh replay.
 
     Returns the statuses and a note to print when the replay had to run.
     """
     if not report_path.is_file():
-        report = report_dict(program, replay_program(program), 1e-3)
+        report = report_dict(program, replay_program(program, robot))
         return point_statuses(report), f"no report at {report_path}: replayed the program to colour the tubes"
     try:
         report = json.loads(report_path.read_text())

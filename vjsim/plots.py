@@ -50,10 +50,7 @@ def workspace_status(robot: Robot, task: Task, u: np.ndarray, w: np.ndarray) -> 
 
 
 def _legend(ax, codes: np.ndarray) -> None:
-    handles = [
-        Line2D([], [], marker="s", linestyle="", color=COLOURS[c], label=f"{LABELS[c]} ({int(np.sum(codes == c))})")
-        for c in (ADMISSIBLE, LIMITS, UNREACHABLE)
-    ]
+    handles = [Line2D([], [], marker="s", linestyle="", color=COLOURS[c], label=f"{LABELS[c]} ({int(np.sum(codes == c))})") for c in (ADMISSIBLE, LIMITS, UNREACHABLE)]
     ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
 
 
@@ -122,7 +119,7 @@ def plot_orientation_field(program: Program, path: Path) -> None:
     length = 0.8 * min(task.pitch) * 1e3
     fig = Figure(figsize=(6.4, 6.0))
     ax = fig.add_subplot()
-    common = dict(angles="xy", scale_units="xy", scale=1.0, pivot="tail")
+    common = {"angles": "xy", "scale_units": "xy", "scale": 1.0, "pivot": "tail"}
     ax.quiver(x, y, length * np.cos(alpha[:, 1]), -length * np.sin(alpha[:, 1]), color="0.7", width=0.002, **common)
     ax.quiver(x, y, length * np.cos(alpha[:, 0]), -length * np.sin(alpha[:, 0]), color=[COLOURS[c] for c in codes], width=0.003, **common)
     _legend(ax, codes)

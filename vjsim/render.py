@@ -30,13 +30,16 @@ from .cycle import CyclePlanner, Trajectory
 from .errors import EnvironmentUnsupported, InputError
 from .files import atomic_path
 from .geometry import wrap_angle
+from .lift import LiftGeometry
 from .program import Program
 from .report import FAILED, NOT_ADMISSIBLE, PASSED
+from .robots import Robot
 from .scene import PARK, CellModel, build_cell
 
 STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
 STATUS_TEXT = {PASSED: "PASSED", FAILED: "FAILED", NOT_ADMISSIBLE: "NOT ADMISSIBLE"}
 CAMERAS = ("iso", "top", "side", "follow")
+FILM_STEP = 5e-3  # [m] the film samples the cycle more coarsely than the replay
 _RND_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
 
@@ -147,13 +150,15 @@ class Film:
         return camera
 
     def frame(self, q: np.ndarray, tube: tuple[np.ndarray, np.ndarray] | None, lines: list[tuple[str, tuple]],
-              progress: float | None = None, status: str = PASSED) -> np.ndarray:  # fmt: skip
-        """One image; ``tube`` the carried tube's pose, in the colour of ``status``. ``progress``
+              progress: float | None = None, status: str = PASSED, opening: float | None = None) -> np.ndarray:  # fmt: skip
+        """One image; ``tube`` the carried tube's pose, in the colour of ``status``; ``opening`` the
+        fingers' [m] (default: open). ``progress``
         (0..1) draws a timeline along the bottom edge, which also keeps every frame distinct, so
         that GIF writers do not merge the frames of a robot at rest."""
         cell, d, m = self.cell, self.data, self.cell.model
         m.geom_rgba[self.carried_visual] = STATUS_RGBA[status]
         d.qpos[cell.qpos_adr] = q
+        d.qpos[cell.finger_qpos] = cell.task.gripper.stroke if opening is None else opening
         a = cell.carried_qpos
         if tube is None:
             d.qpos[a : a + 3] = PARK
@@ -187,13 +192,14 @@ class Film:
 
 @dataclass
 class _Shot:
-    """One frame: joint values, carried tube pose (or None), its grid point, and whether that
-    point's tube has left the box yet."""
+    """One frame: joint values, carried tube pose (or None), its grid point, whether that
+    point's tube has left the box yet, and the fingers' opening [m]."""
 
     q: np.ndarray
     tube: tuple[np.ndarray, np.ndarray] | None
     point: int
     gripped: bool
+    opening: float = 0.0
 
 
 def _pick(trajectory: Trajectory, options: RenderOptions) -> np.ndarray:
@@ -213,23 +219,24 @@ def plan_shots(program: Program, planner: CyclePlanner, cell: CellModel, options
     """
     selected = set(range(len(program.points)) if options.points is None else options.points)
     q = planner.robot.home.copy()
+    opened = planner.stroke
     shots: list[_Shot] = []
     first = min(selected)
     for index, point in enumerate(program.points):
         if not point.admissible:
             if index in selected:
-                shots.append(_Shot(q, None, index, False))
+                shots.append(_Shot(q, None, index, False, opened))
             continue
         gripped = False
         for motion in planner.plan_point(index, point, q).motions:
             gripped |= motion.holding
             if index >= first and not shots:  # the film opens on the pose before the first motion
-                shots.append(_Shot(motion.q[0], None, index, False))
+                shots.append(_Shot(motion.q[0], None, index, False, opened))
             if index in selected:
                 steps = _pick(motion, options)
                 tubes = cell.tube_poses(motion.T_tcp[steps]) if motion.holding else None
                 for k, i in enumerate(steps):
-                    shots.append(_Shot(motion.q[i], None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped))
+                    shots.append(_Shot(motion.q[i], None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped, float(motion.opening[i])))
             q = motion.q[-1]
     if len(shots) > options.max_frames:
         keep = np.unique(np.linspace(0, len(shots) - 1, options.max_frames).round().astype(int))
@@ -264,11 +271,11 @@ def _writer(path: Path, fps: int):
     return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
 
 
-def render_video(program: Program, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None) -> RenderStats:
-    """Film the selected points of ``program`` into ``out`` (.mp4 or .gif), atomically; optional stills."""
+def render_video(program: Program, robot: Robot, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None) -> RenderStats:
+    """Film the selected points of ``program`` (for its ``robot``) into ``out`` (.mp4 or .gif), atomically; optional stills."""
     out = check_video_path(out)
-    cell = build_cell(program.task, visuals=True)
-    planner = CyclePlanner(program.task, step=5e-3)
+    cell = build_cell(program.task, robot, visuals=True)
+    planner = CyclePlanner(program.task, robot, LiftGeometry.from_task(program.task), FILM_STEP, cell.reach)
     shots = plan_shots(program, planner, cell, options)
     if not shots:
         raise InputError("no frames: the selected points have no motions", key="--points")
@@ -284,13 +291,13 @@ def render_video(program: Program, statuses: list[str], out: Path, options: Rend
                         film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
                     done = max(done, shot.point)
                     film.show_tube(shot.point, not shot.gripped)
-                    image = film.frame(shot.q, shot.tube, _overlay(program, statuses, shot.point), n / max(len(shots) - 1, 1), statuses[shot.point])
+                    image = film.frame(shot.q, shot.tube, _overlay(program, statuses, shot.point), n / max(len(shots) - 1, 1), statuses[shot.point], shot.opening)
                     writer.append_data(image)
                     first = image if first is None else first
             finally:
                 writer.close()
         if stills is not None:
-            write_stills(program, statuses, stills, options, first)
+            write_stills(program, robot, statuses, stills, options, first)
     finally:
         film.close()
     return RenderStats(len(shots), time.perf_counter() - start)
@@ -307,11 +314,11 @@ def _turned_away(cell: CellModel) -> np.ndarray:
     return q
 
 
-def write_stills(program: Program, statuses: list[str], folder: Path, options: RenderOptions, first: np.ndarray) -> list[Path]:
+def write_stills(program: Program, robot: Robot, statuses: list[str], folder: Path, options: RenderOptions, first: np.ndarray) -> list[Path]:
     """``first_frame.png`` and ``overview.png`` (the whole box from above, every tube in its result's colour)."""
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / "first_frame.png", folder / "overview.png"]
-    film = Film(build_cell(program.task, visuals=True), statuses, replace(options, camera="top"))
+    film = Film(build_cell(program.task, robot, visuals=True), statuses, replace(options, camera="top"))
     try:
         counts = {s: statuses.count(s) for s in STATUS_TEXT}
         lines = [(f"{program.task.name}: {len(statuses)} grid points", (255, 255, 255))]

@@ -1,76 +1,63 @@
 """Step-by-step replay of a program in the MuJoCo cell, with the checks that prove it.
 
-The motions are those of :mod:`vjsim.cycle` (approach, lift, place, retreat), interpolated every
-``step`` metres.
+The motions are those of :mod:`vjsim.cycle` (approach, descend, grip, lift, place, release,
+retreat), sampled so that no body point moves more than ``step`` between two samples. At every
+sample the replay poses the arm, the fingers and the held tube, runs MuJoCo's kinematics and
+collision detection, and keeps the model's TCP and every pair of bodies closer than the
+clearance (every collision geom carries it as its margin). The registered checks of
+:mod:`vjsim.checks` then judge each motion and point. Points the optimiser could not make
+admissible fail as ``not_admissible`` and are not run.
 
-Checks at every step (first occurrence per check and motion is reported, with a count):
-``joint_limit`` against the model's ``jnt_range``; ``collision`` from MuJoCo contacts deeper than
-:data:`PENETRATION` (robot and gripper against box, walls, tubes, table, obstacles and non-adjacent
-links; the carried tube against everything but the fingers); ``tcp_error`` of the model's ``tcp``
-site against the commanded pose (:data:`TCP_TOLERANCE`); ``joint_speed`` at the programmed speed
-against the robot's maximum; ``discontinuity`` for a configuration change, a joint step over
-:data:`JUMP` or program joint values that differ from the interpolated motion at its samples.
-Points the optimiser could not make admissible fail as ``not_admissible`` and are not run.
+Why the clearance and the step together prove that nothing passes through between samples:
+between two samples every point of a moving body travels at most ``step`` (the bound of
+:meth:`~vjsim.cycle.CyclePlanner.displacement`), so at any instant it is within ``step``/2 of
+where it was at the nearer sample. Two bodies that both keep at least the clearance at every
+sample can therefore meet in between only if the clearance is below ``step``/2 (one body still)
+or ``step`` (both moving, as for the arm's own links). The defaults, clearance = step = 1 mm,
+satisfy both; :func:`replay_program` refuses a clearance below the step.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
+from .checks import (
+    CHECKS,
+    MotionRecord,
+    MotionSummary,
+    PointReport,
+    Proximity,
+    cell_differences,
+    motion_checks,
+    point_checks,
+    same_drop_off,
+)
 from .cycle import CyclePlanner, Trajectory
-from .geometry import rotation_angle_between
+from .errors import InputError
+from .lift import LiftGeometry
 from .program import Program, ProgramPoint
+from .robots import Robot
 from .scene import PARK, CellModel, build_cell
+from .task import Task
 
-TCP_TOLERANCE = 1e-6  # [m] and [rad]
-PENETRATION = 1e-5  # contact depth that counts as a collision [m]
-JUMP = np.radians(10.0)  # joint step that is a jump, not a motion [rad]
-SAMPLE_TOLERANCE = 1e-6  # program q against the replayed motion at its samples [rad]
-LIMIT_TOLERANCE = 1e-9  # [rad]
-
-
-@dataclass
-class Failure:
-    """One failed check: its name, the motion, the first failing step of that motion, a sentence."""
-
-    check: str
-    motion: str
-    step: int
-    detail: str
-
-    def to_dict(self) -> dict:
-        return {"check": self.check, "motion": self.motion, "step": self.step, "detail": self.detail}
-
-
-@dataclass
-class PointReport:
-    """The result of one grid point: its failures (none: passed) and the steps replayed."""
-
-    index: tuple[int, int]
-    failures: list[Failure] = field(default_factory=list)
-    steps: int = 0
-
-    @property
-    def passed(self) -> bool:
-        return not self.failures
-
-    def fail(self, check: str, motion: str, steps: np.ndarray, detail: str) -> None:
-        """Record a check that failed at the motion steps ``steps`` (non-empty int array)."""
-        more = f" (first of {len(steps)} steps)" if len(steps) > 1 else ""
-        self.failures.append(Failure(check, motion, int(steps[0]), detail + more))
+MIN_STEP = 1e-5  # [m] the finest sampling accepted
+MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
 
 
 @dataclass
 class Replay:
-    """The whole replay: a report per grid point, and totals."""
+    """The whole replay: a report per grid point, totals, the cell's task and its differences from
+    the program's own cell (task-file keys; empty when the program's own cell was validated)."""
 
     points: list[PointReport]
     steps: int
-    seconds: float
+    step: float
+    clearance: float
+    cell_source: str
+    differences: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -80,136 +67,129 @@ class Replay:
 class Replayer:
     """Runs trajectories through the MuJoCo cell and checks every step."""
 
-    def __init__(self, cell: CellModel, step: float):
+    def __init__(self, cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float):
         self.cell = cell
-        self.robot = cell.robot
+        self.robot = robot
         self.model = cell.model
         self.data = mujoco.MjData(cell.model)
-        self.planner = CyclePlanner(cell.task, step)
+        self.planner = CyclePlanner(cell.task, robot, geometry, step, cell.reach)
+        self.step = step
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
-        self.ignore_pairs = {(int(a), int(b)) for a in cell.gripper_geoms for b in cell.carried_geoms}
-        self.ignore_pairs |= {(b, a) for a, b in self.ignore_pairs}
+        self.clearance = float(cell.model.geom_margin[cell.tube_geoms[0]]) if len(cell.tube_geoms) else cell.task.scene.clearance
+        self.carried = {int(g) for g in cell.carried_geoms}
 
-    # -- checks -------------------------------------------------------------------------------
-    def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
-        """Run a trajectory through MuJoCo and record failures; returns its last joint values."""
-        t, m, d, cell = trajectory, self.model, self.data, self.cell
-        motion = t.motion
-        lo, hi = self.jnt_range[:, 0], self.jnt_range[:, 1]
-        outside = np.flatnonzero(np.any((t.q < lo - LIMIT_TOLERANCE) | (t.q > hi + LIMIT_TOLERANCE), axis=1))
-        if outside.size:
-            q = t.q[outside[0]]
-            j = int(np.argmax(np.maximum(lo - q, q - hi)))
-            report.fail("joint_limit", motion, outside, f"A{j + 1} at {np.degrees(q[j]):.2f} deg outside [{np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f}]")
-        if len(t.q) > 1:
-            step = np.abs(np.diff(t.q, axis=0))
-            speed = step / np.maximum(t.dt, 1e-12)[:, None]
-            fast = np.flatnonzero(np.any(speed > self.robot.max_speed * (1 + 1e-6), axis=1))
-            if fast.size:
-                j = int(np.argmax(speed[fast[0]] / self.robot.max_speed))
-                report.fail("joint_speed", motion, fast + 1,
-                            f"A{j + 1} at {np.degrees(speed[fast[0], j]):.0f} deg/s, max {np.degrees(self.robot.max_speed[j]):.0f} deg/s")  # fmt: skip
-            jumps = np.flatnonzero(np.any(step > JUMP, axis=1))
-            if jumps.size:
-                j = int(np.argmax(step[jumps[0]]))
-                report.fail("discontinuity", motion, jumps + 1, f"A{j + 1} jumps {np.degrees(step[jumps[0], j]):.1f} deg in one step")
-        if t.config is not None:
-            changed = np.flatnonzero(self.robot.configuration(t.q) != t.config)
-            if changed.size:
-                report.fail("discontinuity", motion, changed, f"configuration changes from {t.config} to {int(self.robot.configuration(t.q[changed[0]]))}")
-        # MuJoCo: tracking and contacts, step by step
-        tcp_pos = np.empty((len(t.q), 3))
-        tcp_rot = np.empty((len(t.q), 3, 3))
-        contacts: dict[tuple[str, str], list[int]] = {}
-        depth: dict[tuple[str, str], float] = {}
+    def measure(self, t: Trajectory) -> MotionRecord:
+        """Pose every sample of ``t`` in MuJoCo; the TCP and the pairs within the clearance."""
+        m, d, cell = self.model, self.data, self.cell
+        n = len(t.q)
+        arm, fingers, carried = cell.qpos_slices
+        site_pos, site_mat, xpos, xmat = d.site_xpos[cell.tcp_site], d.site_xmat[cell.tcp_site], d.xpos, d.xmat
+        tcp_pos, tcp_rot = np.empty((n, 3)), np.empty((n, 9))
+        body_pos, body_rot = np.empty((n,) + xpos.shape), np.empty((n,) + xmat.shape)
+        proximity = Proximity()
+        qpos = d.qpos
         if t.holding:
-            tube_pos, tube_quat = cell.tube_poses(t.T_tcp)
-        for i, q in enumerate(t.q):
-            d.qpos[cell.qpos_adr] = q
+            tube = np.concatenate(cell.tube_poses(t.T_tcp), axis=-1)
+        else:
+            qpos[carried][:3] = PARK
+        opening = np.repeat(t.opening[:, None], 2, axis=1)
+        kinematics, collision = mujoco.mj_kinematics, mujoco.mj_collision
+        for i in range(n):
+            qpos[arm] = t.q[i]
+            qpos[fingers] = opening[i]
             if t.holding:
-                d.qpos[cell.carried_qpos : cell.carried_qpos + 3] = tube_pos[i]
-                d.qpos[cell.carried_qpos + 3 : cell.carried_qpos + 7] = tube_quat[i]
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_collision(m, d)
-            tcp_pos[i] = d.site_xpos[cell.tcp_site]
-            tcp_rot[i] = d.site_xmat[cell.tcp_site].reshape(3, 3)
-            if not d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
-                continue
-            for c in d.contact[: d.ncon]:
-                if c.dist < -PENETRATION and (c.geom1, c.geom2) not in self.ignore_pairs:
-                    pair = (cell.geom_name(c.geom1), cell.geom_name(c.geom2))
-                    contacts.setdefault(pair, []).append(i)
-                    depth[pair] = max(depth.get(pair, 0.0), -c.dist)
-        for pair, steps in contacts.items():
-            report.fail("collision", motion, np.unique(steps), f"{pair[0]} hits {pair[1]}, {depth[pair] * 1e3:.2f} mm deep")
-        dp = np.linalg.norm(tcp_pos - t.T_tcp[:, :3, 3], axis=-1)
-        dr = rotation_angle_between(tcp_rot, t.T_tcp[:, :3, :3])
-        off = np.flatnonzero((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE))
-        if off.size:
-            i = off[0]
-            reach = "" if t.v is None or t.v[i] == 0 else f"; commanded pose out of reach by {abs(t.v[i]) * 1e3:.2f} mm"
-            report.fail("tcp_error", motion, off, f"tcp {dp[i] * 1e3:.4f} mm and {np.degrees(dr[i]):.5f} deg from the commanded pose{reach}")
-        report.steps += len(t.q)
-        return t.q[-1]
+                qpos[carried] = tube[i]
+            kinematics(m, d)
+            collision(m, d)
+            tcp_pos[i], tcp_rot[i], body_pos[i], body_rot[i] = site_pos, site_mat, xpos, xmat
+            if d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
+                self._near(d, t, i, proximity)
+        # between two samples a body point at distance r from its origin moves by at most |Δx| + |ΔR·p| ≤ |Δx| + 2 sin(θ/2)·r,
+        # and 2 sin(θ/2) = ‖ΔR‖_F / √2 (carried tube: only while held)
+        body_pos, body_rot = body_pos[:, cell.moving], body_rot[:, cell.moving]
+        chord = np.linalg.norm(np.diff(body_rot, axis=0), axis=-1) / np.sqrt(2.0)
+        moved = np.linalg.norm(np.diff(body_pos, axis=0), axis=-1) + chord * cell.radius
+        if not t.holding:
+            moved[:, cell.moving == cell.carried_body] = 0.0
+        return MotionRecord(t, tcp_pos, tcp_rot.reshape(n, 3, 3), proximity, self.clearance, self.jnt_range, moved.max(axis=-1, initial=0.0), self.robot)
 
-    def hold(self, point_index: int | None) -> None:
-        """Grip the tube of a grid point (its standing geom is switched off), or release (None)."""
+    def _near(self, d: mujoco.MjData, t: Trajectory, i: int, proximity: Proximity) -> None:
+        """Record the contacts of sample ``i`` closer than the clearance."""
+        cell = self.cell
+        seated = t.seat is not None and t.seat[i] <= self.clearance * (1 + 1e-6)
+        for c in d.contact[: d.ncon]:
+            if c.dist >= self.clearance:
+                continue
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            if seated and {g1, g2} & self.carried and cell.floor_geom in (g1, g2):
+                continue  # the gripped tube still standing on (or just above) the floor it stood on
+            proximity.add((cell.body_name(g1), cell.body_name(g2)), i, float(c.dist))
+
+    def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
+        """Measure a trajectory — resampled until no body point moves more than the step between two
+        samples — run every motion check and record its summary; returns its last joint values."""
+        record = self.measure(trajectory)
+        for _ in range(MAX_REFINE):
+            parts = np.ceil(record.displacement / self.step * (1 + 1e-9)).astype(int)
+            if parts.max(initial=1) <= 1:
+                break
+            trajectory = trajectory.refined(parts)
+            record = self.measure(trajectory)
+        for entry in motion_checks():
+            entry.run(record, report)
+        report.steps += len(trajectory.q)
+        report.motions.append(MotionSummary(trajectory.motion, len(trajectory.q), float(record.displacement.max(initial=0.0))))
+        return trajectory.q[-1]
+
+    def hold(self, point_index: int) -> None:
+        """Grip the tube of a grid point: its standing geom is switched off (the carried tube takes its place)."""
         m, cell = self.model, self.cell
-        if point_index is None:
-            self.data.qpos[cell.carried_qpos : cell.carried_qpos + 3] = PARK
-            return
         g = cell.tube_geoms[point_index]
         m.geom_contype[g] = m.geom_conaffinity[g] = 0
         if len(cell.tube_visuals):
             m.geom_rgba[cell.tube_visuals[point_index], 3] = 0.0
 
-    # -- the unload --------------------------------------------------------------------------
     def run_point(self, index: int, point: ProgramPoint, q_prev: np.ndarray, report: PointReport) -> np.ndarray:
         cycle = self.planner.plan_point(index, point, q_prev)
-        lift, samples = cycle.lift, cycle.samples
-        wrong = np.flatnonzero(np.abs(lift.q[samples] - point.q).max(axis=-1) > SAMPLE_TOLERANCE)
-        if wrong.size:
-            j = int(np.argmax(np.abs(lift.q[samples[wrong[0]]] - point.q[wrong[0]])))
-            report.fail("discontinuity", "lift", samples[wrong], f"program q at sample {wrong[0]} differs from the interpolated lift at A{j + 1} "
-                        f"by {np.degrees(abs(lift.q[samples[wrong[0]], j] - point.q[wrong[0], j])):.4f} deg")  # fmt: skip
-        dp = np.linalg.norm(point.poses[:, :3, 3] - lift.T_tcp[samples, :3, 3], axis=-1)
-        dr = rotation_angle_between(point.poses[:, :3, :3], lift.T_tcp[samples, :3, :3])
-        bad = np.flatnonzero((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE))
-        if bad.size:
-            report.fail("tcp_error", "lift", samples[bad], f"program pose at sample {bad[0]} is {dp[bad[0]] * 1e3:.3f} mm and "
-                        f"{np.degrees(dr[bad[0]]):.4f} deg from the lift of its task and alpha")  # fmt: skip
-        if cycle.place_out_of_reach:
-            report.fail("tcp_error", "place", np.array([0]),
-                        f"the drop-off is out of reach in configuration {point.config} by {cycle.place_out_of_reach * 1e3:.1f} mm")  # fmt: skip
+        for entry in point_checks():
+            entry.run(point, cycle, report)
         q = q_prev
         for motion in cycle.motions:
-            if motion.holding:
+            if motion.motion == "grip":
                 self.hold(index)
             q = self.check(motion, report)
-        self.hold(None)
         return q
 
 
-def replay_program(program: Program, step: float = 1e-3, cell: CellModel | None = None) -> Replay:
-    """Replay every point of ``program`` in its task's cell; ``step`` is the LIN step [m].
+def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: CellModel | None = None, task: Task | None = None,
+                   clearance: float | None = None) -> Replay:  # fmt: skip
+    """Replay every point of ``program`` in MuJoCo; ``step`` [m] bounds every body point's travel between samples.
 
-    ``cell``: an already built cell of the program's task (default: built here, without visuals).
-    The replay switches off the tubes it takes out, so a cell serves one replay.
+    ``robot`` is the program's (resolved by the caller); ``task`` the cell to validate in (default
+    the program's own, whose differences from the program's are reported); ``clearance`` [m]
+    overrides the cell task's; ``cell`` an already built cell of that task (default: built here,
+    without visuals). The replay switches off the tubes it takes out, so a cell serves one replay.
     """
-    start = time.perf_counter()
-    cell = cell or build_cell(program.task, visuals=False)
-    replayer = Replayer(cell, step)
-    q = cell.robot.home.copy()
-    reports = []
+    task = task or program.task
+    clearance = task.scene.clearance if clearance is None else clearance
+    if not np.isfinite(step) or step < MIN_STEP:
+        raise InputError(f"expected a step of at least {MIN_STEP * 1e3:g} mm, got {step * 1e3:g} mm", key="step")
+    if clearance < step:
+        raise InputError(f"{clearance * 1e3:g} mm is less than the step ({step * 1e3:g} mm): bodies could pass through each other between samples",
+                         source=task.source, key="scene.clearance")  # fmt: skip
+    cell = cell or build_cell(task, robot, visuals=False, clearance=clearance)
+    replayer = Replayer(cell, robot, LiftGeometry.from_task(task), step)
+    q = robot.home.copy()
+    reports = [PointReport(point.index) for point in program.points]
+    if reports:
+        same_drop_off(program.task, task, reports[0])
     last = None
     for index, point in enumerate(program.points):
-        report = PointReport(point.index)
-        reports.append(report)
         if not point.admissible:
-            report.fail("not_admissible", "lift", np.array([0]), f"the optimiser found no admissible lift: {point.reason()}")
+            CHECKS["not_admissible"].run(point, None, reports[index])
             continue
-        q = replayer.run_point(index, point, q, report)
-        last = report
+        q = replayer.run_point(index, point, q, reports[index])
+        last = reports[index]
     if last is not None:
-        replayer.check(replayer.planner.ptp("retreat", q, cell.robot.home, holding=False), last)
-    return Replay(reports, sum(r.steps for r in reports), time.perf_counter() - start)
+        replayer.check(replayer.planner.retreat(q), last)
+    return Replay(reports, sum(r.steps for r in reports), step, clearance, task.source, cell_differences(program.task, task))

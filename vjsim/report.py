@@ -7,16 +7,16 @@ from collections import Counter
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from .checks import CHECKS
 from .files import write_text
 from .program import Program
 from .replay import Replay
 
 SCHEMA = "vjsim.report/1"
 PASSED, FAILED, NOT_ADMISSIBLE = "passed", "failed", "not_admissible"
-CHECKS = ("joint_limit", "collision", "tcp_error", "joint_speed", "discontinuity", "not_admissible")
 
 
-def report_dict(program: Program, replay: Replay, step: float) -> dict:
+def report_dict(program: Program, replay: Replay) -> dict:
     """The report as a JSON-ready dict; timings stay out of it, so it is deterministic."""
     failures = Counter(f.check for p in replay.points for f in p.failures)
     return {
@@ -24,16 +24,16 @@ def report_dict(program: Program, replay: Replay, step: float) -> dict:
         "program": program.task.name,
         "robot": program.robot,
         "passed": replay.passed,
-        "points": [
-            {"index": list(p.index), "passed": p.passed, "steps": p.steps, "failures": [f.to_dict() for f in p.failures]}
-            for p in replay.points
-        ],
+        "cell": {"task": replay.cell_source, "differs_from_program": replay.differences},
+        "points": [{"index": list(p.index), "passed": p.passed, "steps": p.steps, "motions": [m.to_dict() for m in p.motions], "failures": [f.to_dict() for f in p.failures]} for p in replay.points],
         "summary": {
             "points": len(replay.points),
             "passed": sum(p.passed for p in replay.points),
             "failed": sum(not p.passed for p in replay.points),
             "steps": replay.steps,
-            "step_mm": step * 1e3,
+            "step_mm": replay.step * 1e3,
+            "clearance_mm": replay.clearance * 1e3,
+            "max_step_mm": max((m.max_step * 1e3 for p in replay.points for m in p.motions), default=0.0),
             "failures": {check: failures.get(check, 0) for check in CHECKS},
         },
     }

@@ -1,22 +1,31 @@
-"""The MuJoCo cell, assembled with ``mujoco.MjSpec`` from the robot's MJCF file and the task.
+"""The MuJoCo cell, assembled with ``mujoco.MjSpec`` from the robot's model and the task.
 
-Contents: the robot on its pedestal, a gripper on the flange (mount, arm to the TCP, two
-fingers either side of the tube top, a ``tcp`` site at the task's tool frame), the box (floor and
-four walls) on a table slab, one tube per grid point, the task's obstacles, and one free
-"carried tube" that stands in for the tube being held (the gripped tube's own geom is switched
-off while it travels; the replay only poses it, it is never simulated). Contact filtering by bit masks:
+Contents: the robot (meshes or primitives, :func:`vjsim.mjcf.robot_spec`) on the task's pedestal,
+the task's two-finger gripper on the flange (an adapter from the flange to the housing, the
+housing, two fingers on slide joints that open ``stroke`` beyond the tube, a ``tcp`` site at the
+task's tool frame), the box (floor and four walls) on a table slab, one tube per grid point,
+the task's obstacles, and one free "carried tube" that stands in for the tube being held (the
+gripped tube's own geom is switched off while it travels; the replay only poses it, it is
+never simulated). The static geometry lies in the world body, where MuJoCo's broad phase does
+not loop over it for every body. Contact filtering by bit masks:
 
-========  =======  ===========  ===========================================
-group     contype  conaffinity  collides with
-========  =======  ===========  ===========================================
-robot     1        1            robot (non-adjacent links), env, tubes
-env       2        1            robot
-tubes     4        5            robot, tubes
-========  =======  ===========  ===========================================
+==========  =======  ===========  =============================================================
+group       contype  conaffinity  collides with
+==========  =======  ===========  =============================================================
+robot       1        1            robot (non-adjacent links), gripper, everything below
+env         2        9            robot, carried tube (walls, floor, table, pedestal, obstacles)
+tubes       4        9            robot, carried tube (the standing tubes)
+carried     8        7            robot, env, tubes (the tube being held)
+==========  =======  ===========  =============================================================
 
-so tubes standing on the floor or touching a wall are no contacts, and everything that matters
-is. Inside the wrist (links 4–6 and the gripper) contacts are excluded: design clearances.
-Visual geoms (group 2) never collide; tubes have capsule collision geoms and cylinder visuals.
+so standing tubes ignore the box they stand in, and everything else that matters is checked.
+Excluded by body pair, because they touch by design: adjacent links, the gripper on the flange,
+the fingers on the housing, the carried tube in its fingers, and — only where the robot's flange
+lies inside its wrist, as the paper robot's at the wrist centre — the wrist links that the
+gripper touches with the wrist straight. Every collision geom carries
+the task's clearance as its MuJoCo ``margin``, so ``mj_collision`` reports every pair closer
+than the clearance with its distance. Visual geoms (group 2) never collide; the tubes' visuals
+are cylinders.
 """
 
 from __future__ import annotations
@@ -27,25 +36,33 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .mjcf import WRIST_BODIES, model_path
-from .robots import Robot, load_robot
+from .mjcf import BODIES, mounting_height, robot_spec
+from .robots import Robot
 from .task import Task
 
-ROBOT, ENV, TUBES = (1, 1), (2, 1), (4, 5)  # (contype, conaffinity)
+ROBOT, ENV, TUBES, CARRIED = (1, 1), (2, 9), (4, 9), (8, 7)  # (contype, conaffinity)
 PARK = np.array([0.0, 0.0, -50.0])  # where the carried tube waits when nothing is held [m]
-FINGER_GAP = 0.001  # clearance between a finger and the tube [m]
-FINGER = np.array([0.004, 0.0015, 0.012])  # finger half sizes: along x, thickness, along the tube [m]
 TUBE_RGBA = np.array([0.75, 0.85, 0.95, 1.0])
+GRIPPER_BODIES = ("gripper", "finger_left", "finger_right")
+WALL = 0.004  # wall and floor thickness [m]
+ADAPTER_RADIUS = 0.012  # [m]
 
 
 @dataclass
 class CellModel:
     """The compiled cell and the ids the replay needs.
 
-    ``joint_ids`` and ``qpos_adr`` ``(6,)`` ids and qpos addresses of joint_1..6; ``tcp_site`` id; ``tube_geoms`` /
-    ``tube_visuals`` ``(P,)`` static tube geom ids in grid order (no visuals: empty); ``carried_qpos``
-    the qpos address of the carried tube's free joint (position, then quaternion w, x, y, z)
-    and ``carried_geoms`` its geom ids; ``gripper_geoms`` the gripper's geom ids.
+    ``joint_ids`` and ``qpos_adr`` ``(6,)`` ids and qpos addresses of joint_1..6; ``finger_qpos``
+    ``(2,)`` qpos addresses of the fingers' slide joints (opening beyond the closed position [m]);
+    ``tcp_site`` id; ``tube_geoms`` / ``tube_visuals`` ``(P,)`` static tube geom ids in grid order
+    (no visuals: empty); ``carried_qpos`` the qpos address of the carried tube's free joint
+    (position, then quaternion w, x, y, z), ``carried_body`` its body and ``carried_geoms`` its collider; ``reach`` ``(6,)``
+    [m]: for each joint, the largest distance from its axis' anchor of any point it carries
+    (links, gripper, held tube), so that a joint step Δq moves no point more than Σ|Δq_j|·reach_j;
+    ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``moving``
+    ``(M,)`` the bodies that move (not welded to the world) and ``radius`` ``(M,)`` [m] the
+    farthest collider point of each from its origin, so that a body turned by θ and moved by Δx
+    moves none of its points more than |Δx| + θ·radius.
     """
 
     model: mujoco.MjModel
@@ -53,15 +70,33 @@ class CellModel:
     task: Task
     joint_ids: np.ndarray
     qpos_adr: np.ndarray
+    finger_qpos: np.ndarray
     tcp_site: int
     tube_geoms: np.ndarray
     tube_visuals: np.ndarray
     carried_qpos: int
+    carried_body: int
     carried_geoms: np.ndarray
-    gripper_geoms: np.ndarray
+    reach: np.ndarray
+    floor_geom: int
+    moving: np.ndarray
+    radius: np.ndarray
+
+    @property
+    def qpos_slices(self) -> tuple[slice, slice, slice]:
+        """qpos slices of the arm's six joints, the two fingers and the carried tube's free joint."""
+        arm, fingers = (slice(int(a[0]), int(a[-1]) + 1) for a in (self.qpos_adr, self.finger_qpos))
+        if arm.stop - arm.start != len(self.qpos_adr) or fingers.stop - fingers.start != 2:
+            raise ValueError("the cell's joints are not contiguous in qpos")
+        return arm, fingers, slice(self.carried_qpos, self.carried_qpos + 7)
 
     def geom_name(self, geom: int) -> str:
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, geom) or f"geom {geom}"
+
+    def body_name(self, geom: int) -> str:
+        """The body of a geom, as the report names it (a standing tube by its geom)."""
+        body = int(self.model.geom_bodyid[geom])
+        return self.geom_name(geom) if body == 0 else mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
 
     def tube_poses(self, T_base_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions ``(..., 3)`` and quaternions (w, x, y, z) ``(..., 4)`` of a tube held with its top
@@ -77,59 +112,71 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return np.roll(xyzw, 1, axis=-1).reshape(R.shape[:-2] + (4,))
 
 
-def _set_group(geom, group: tuple[int, int]) -> None:
+def _collider(geom, group: tuple[int, int], clearance: float) -> None:
     geom.contype, geom.conaffinity = group
+    geom.margin = clearance
+    geom.group = 3
 
 
-def _add_box(body, name: str, centre, half_size, group, rgba, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
-    geom = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(centre), size=list(half_size), quat=list(quat), rgba=list(rgba))
-    _set_group(geom, group)
+def _add_box(body, name: str, T: np.ndarray, half_size, group, rgba, clearance: float) -> None:
+    """A box collider at pose ``T`` ``(4, 4)`` in ``body``'s frame."""
+    geom = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), size=list(half_size), rgba=list(rgba))
+    _collider(geom, group, clearance)
     geom.group = 1
 
 
-def _add_gripper(spec: mujoco.MjSpec, robot: Robot, task: Task) -> None:
-    flange = spec.body("link_6")
-    tool = flange.add_body(name="tool", pos=[0.0, 0.0, robot.opw.c4])
-    T = task.T_flange_tcp
-    tcp, z = T[:3, 3], T[:3, 2]
-    radius = 0.012
-    mount = tool.add_geom(name="tool_mount", type=mujoco.mjtGeom.mjGEOM_CYLINDER, fromto=[0, 0, 0, 0, 0, 0.02], size=[0.03, 0, 0], rgba=[0.3, 0.3, 0.3, 1])
-    top = tcp - 0.03 * z  # the arm ends 30 mm above the TCP, over the tube
-    arm = tool.add_geom(name="tool_arm", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0.02, *top], size=[radius, 0, 0], rgba=[0.3, 0.3, 0.3, 1])
-    for geom in (mount, arm):
-        _set_group(geom, ROBOT)
-    fingers = tool.add_body(name="fingers", pos=list(tcp), quat=list(_quat(T[:3, :3])))
-    offset = task.scene.tube_radius + FINGER_GAP + FINGER[1]
-    palm = fingers.add_geom(
-        name="tool_palm", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, -0.03 + 0.004], size=[0.008, offset + FINGER[1], 0.004], rgba=[0.2, 0.2, 0.2, 1]
-    )
-    _set_group(palm, ROBOT)
+def _offset(R: np.ndarray, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def _add_gripper(spec: mujoco.MjSpec, task: Task, clearance: float) -> None:
+    """The gripper on the flange (``attachment_site``), in the TCP frame as :class:`~vjsim.task.Gripper` describes."""
+    g, sc = task.gripper, task.scene
+    site = spec.site("attachment_site")
+    flange = site.parent
+    T_link_flange = _offset(Rotation.from_quat(np.roll(site.quat, -1)).as_matrix(), site.pos)
+    T_link_tcp = T_link_flange @ task.T_flange_tcp
+    root = g.grip_depth - g.finger_length  # finger roots and housing bottom, along the tool z from the tube top
+    gripper = flange.add_body(name="gripper", pos=list(T_link_tcp[:3, 3]), quat=list(_quat(T_link_tcp[:3, :3])))
+    dark = [0.25, 0.25, 0.28, 1.0]
+    housing = gripper.add_geom(name="gripper_housing", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, root - g.body[2] / 2], size=[x / 2 for x in g.body], rgba=dark)
+    top = np.array([0.0, 0.0, root - g.body[2]])
+    flange_in_tcp = (np.linalg.inv(task.T_flange_tcp) @ np.array([0, 0, 0, 1.0]))[:3]
+    adapter = gripper.add_geom(name="gripper_adapter", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*flange_in_tcp, *top], size=[ADAPTER_RADIUS, 0, 0], rgba=dark)
+    for geom in (housing, adapter):
+        _collider(geom, ROBOT, clearance)
+        geom.group = 1  # drawn: the gripper has no separate visual
+    closed = sc.tube_radius + g.finger_thickness / 2
     for side, sign in (("left", 1.0), ("right", -1.0)):
-        finger = fingers.add_geom(
-            name=f"tool_finger_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[0.0, sign * offset, FINGER[2] - 0.026], size=list(FINGER), rgba=[0.2, 0.2, 0.2, 1],
-        )  # fmt: skip
-        _set_group(finger, ROBOT)
-    fingers.add_site(name="tcp", size=[0.004, 0, 0], rgba=[0, 1, 0, 1], group=4)
-    for wrist in WRIST_BODIES[:2]:
-        for gripper in ("tool", "fingers"):
-            spec.add_exclude(bodyname1=wrist, bodyname2=gripper)
-    spec.add_exclude(bodyname1="link_6", bodyname2="fingers")
+        finger = gripper.add_body(name=f"finger_{side}", pos=[0.0, sign * closed, root + g.finger_length / 2])
+        finger.add_joint(name=f"finger_{side}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, sign, 0], range=[0.0, g.stroke])
+        geom = finger.add_geom(name=f"gripper_finger_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                               size=[g.finger_width / 2, g.finger_thickness / 2, g.finger_length / 2], rgba=[0.7, 0.72, 0.75, 1])  # fmt: skip
+        _collider(geom, ROBOT, clearance)
+        geom.group = 1
+    gripper.add_site(name="tcp", size=[0.004, 0, 0], rgba=[0, 1, 0, 1], group=4)
+    spec.add_exclude(bodyname1=BODIES[-1], bodyname2="gripper")
+    for finger in GRIPPER_BODIES[1:]:
+        spec.add_exclude(bodyname1="gripper", bodyname2=finger)
+        spec.add_exclude(bodyname1=BODIES[-1], bodyname2=finger)
 
 
-def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, visuals: bool) -> None:
+def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, visuals: bool, clearance: float) -> None:
     sc = task.scene
     C = task.T_base_box
-    box = spec.worldbody.add_body(name="box", pos=list(C[:3, 3]), quat=list(_quat(C[:3, :3])))
+    world = spec.worldbody
     nx, ny = task.count
     length = np.array([(nx - 1) * task.pitch[0], (ny - 1) * task.pitch[1]])
     lo, hi = -np.full(2, sc.wall_margin), length + sc.wall_margin
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    t = 0.004  # wall and floor thickness
+    t = WALL
     floor_z = -sc.tube_height
     wall = [0.45, 0.35, 0.25, 1.0]
-    _add_box(box, "box_floor", [*centre, floor_z - t / 2], [*(half + t), t / 2], ENV, wall)
-    _add_box(box, "table", [*centre, floor_z - t - 0.015], [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1])
+    I = np.eye(3)
+    _add_box(world, "box_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, wall, clearance)
+    _add_box(world, "table", C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], clearance)
     z = floor_z + sc.wall_height / 2
     for name, c, h in (
         ("box_wall_x0", [lo[0] - t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
@@ -137,40 +184,82 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, visuals: bool) -> None:
         ("box_wall_y0", [centre[0], lo[1] - t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
         ("box_wall_y1", [centre[0], hi[1] + t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
     ):
-        _add_box(box, name, c, h, ENV, wall)
-    capsule = [sc.tube_radius, sc.tube_height / 2 - sc.tube_radius, 0]
+        _add_box(world, name, C @ _offset(I, c), h, ENV, wall, clearance)
+    quat = list(_quat(C[:3, :3]))
+    size = [sc.tube_radius, sc.tube_height / 2, 0]
     for k, l in task.grid_indices():
-        pos = [k * task.pitch[0], l * task.pitch[1], -sc.tube_height / 2]
-        geom = box.add_geom(name=f"tube_{k}_{l}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, pos=pos, size=capsule, group=3)
-        _set_group(geom, TUBES)
-        if not visuals:
-            continue
-        visual = box.add_geom(name=f"tube_{k}_{l}_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=pos,
-                              size=[sc.tube_radius, sc.tube_height / 2, 0], rgba=list(TUBE_RGBA), group=2)  # fmt: skip
-        _set_group(visual, (0, 0))
+        pos = list((C @ np.array([k * task.pitch[0], l * task.pitch[1], -sc.tube_height / 2, 1.0]))[:3])
+        geom = world.add_geom(name=f"tube_{k}_{l}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=pos, quat=quat, size=size)
+        _collider(geom, TUBES, clearance)
+        if visuals:
+            visual = world.add_geom(name=f"tube_{k}_{l}_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=pos, quat=quat, size=size, rgba=list(TUBE_RGBA), group=2)
+            visual.contype = visual.conaffinity = 0
     # a free joint, not a mocap body: MuJoCo never collides two bodies welded to the world
-    carried = spec.worldbody.add_body(name="carried_tube", pos=list(PARK))
+    carried = world.add_body(name="carried_tube", pos=list(PARK))
     carried.add_freejoint(name="carried_tube")
-    geom = carried.add_geom(name="carried_tube", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=capsule, group=3)
-    _set_group(geom, TUBES)
-    visual = carried.add_geom(name="carried_tube_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                              size=[sc.tube_radius, sc.tube_height / 2, 0], rgba=list(TUBE_RGBA), group=2)  # fmt: skip
-    _set_group(visual, (0, 0))
+    geom = carried.add_geom(name="carried_tube", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size)
+    _collider(geom, CARRIED, clearance)
+    visual = carried.add_geom(name="carried_tube_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size, rgba=list(TUBE_RGBA), group=2)
+    visual.contype = visual.conaffinity = 0
+    for body in GRIPPER_BODIES:
+        spec.add_exclude(bodyname1="carried_tube", bodyname2=body)
 
 
-def build_cell(task: Task, visuals: bool = True) -> CellModel:
-    """Compile the cell of ``task``.
+def _reach(model: mujoco.MjModel, joints: np.ndarray, carried_extent: float, tcp_site: int) -> np.ndarray:
+    """Per joint, the largest distance [m] from its anchor to any point of the bodies it moves.
 
-    ``visuals=False`` leaves out the tubes' visual cylinders: they double the cost of MuJoCo's
-    broad phase and only the renderer needs them.
+    From the flange inwards: a joint's reach is the farthest collider of its own body (centre
+    plus bounding radius), of the gripper bodies on it (plus their slide travel), and of the held
+    tube (a sphere of radius ``carried_extent`` about the TCP), or the next joint's anchor plus
+    that joint's reach. Every distance is fixed in one body's frame, so the bound holds in every
+    configuration.
     """
-    robot = load_robot(task.robot)
-    spec = mujoco.MjSpec.from_file(str(model_path(robot.name)))
-    _add_gripper(spec, robot, task)
-    _add_box_and_tubes(spec, task, visuals)
+    bodies = [int(model.jnt_bodyid[j]) for j in joints]
+    quat = Rotation.from_quat(np.roll(model.body_quat, -1, axis=-1)).as_matrix()
+
+    def farthest(body: int, p: np.ndarray, R: np.ndarray) -> float:
+        """Farthest collider point of ``body`` and its non-joint-chain children from the anchor,
+        ``body`` placed at ``p``, ``R`` in the anchor's frame."""
+        best = 0.0
+        for g in np.flatnonzero(model.geom_bodyid == body):
+            if model.geom_contype[g] or model.geom_conaffinity[g]:
+                best = max(best, np.linalg.norm(p + R @ model.geom_pos[g]) + model.geom_rbound[g])
+        if body == model.site_bodyid[tcp_site]:
+            best = max(best, np.linalg.norm(p + R @ model.site_pos[tcp_site]) + carried_extent)
+        for child in np.flatnonzero(model.body_parentid == body):
+            if child == body or child in bodies:
+                continue
+            travel = model.jnt_range[model.body_jntadr[child], 1] if model.body_jntnum[child] else 0.0
+            best = max(best, farthest(child, p + R @ model.body_pos[child], R @ quat[child]) + travel)
+        return best
+
+    reach = np.zeros(len(bodies))
+    for j in range(len(bodies) - 1, -1, -1):
+        reach[j] = farthest(bodies[j], np.zeros(3), np.eye(3))
+        if j + 1 < len(bodies):
+            reach[j] = max(reach[j], np.linalg.norm(model.body_pos[bodies[j + 1]]) + reach[j + 1])
+    return reach
+
+
+def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = True, clearance: float | None = None) -> CellModel:
+    """Compile the cell of ``task`` for ``robot`` (the task's, resolved by the caller).
+
+    ``visuals=False`` leaves out the tubes' visual cylinders (only the renderer needs them);
+    ``meshes=False`` uses the primitive robot model even where meshes exist (for comparisons);
+    ``clearance`` [m] overrides the task's.
+    """
+    clearance = task.scene.clearance if clearance is None else clearance
+    spec = robot_spec(robot, meshes)
+    for geom in spec.geoms:
+        if geom.contype or geom.conaffinity:
+            _collider(geom, ROBOT, clearance)
+    _add_gripper(spec, task, clearance)
+    _add_box_and_tubes(spec, task, visuals, clearance)
     for i, obstacle in enumerate(task.scene.obstacles):
-        T = obstacle.T_base_obstacle
-        _add_box(spec.worldbody, f"obstacle_{i}", T[:3, 3], np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], _quat(T[:3, :3]))
+        _add_box(spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], clearance)
+    if task.scene.pedestal is not None:
+        size = np.asarray(task.scene.pedestal)
+        _add_box(spec.worldbody, "pedestal", _offset(np.eye(3), [0.0, 0.0, mounting_height(robot) - size[2] / 2]), size / 2, ENV, [0.3, 0.3, 0.32, 1], clearance)
     if task.T_base_place is not None:
         spec.worldbody.add_site(name="place", pos=list(task.T_base_place[:3, 3]), size=[0.01, 0, 0], rgba=[0, 0.6, 1, 1], group=4)
     light = spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[-0.3, -0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
@@ -178,26 +267,69 @@ def build_cell(task: Task, visuals: bool = True) -> CellModel:
     if visuals:  # the floor under the cell, for the renderer
         floor = min(-0.4, float(task.T_base_box[2, 3]) - task.scene.tube_height - 0.05)
         ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, floor], size=[4, 4, 0.1], rgba=[0.32, 0.34, 0.38, 1], group=2)
-        _set_group(ground, (0, 0))
+        ground.contype = ground.conaffinity = 0
     model = spec.compile()
+    mounted = _mounted_inside(model, robot)
+    for body in mounted:
+        for gripper in GRIPPER_BODIES:
+            spec.add_exclude(bodyname1=body, bodyname2=gripper)
+    if mounted:
+        model = spec.compile()
 
     def geom_id(name):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
 
+    def joint_id(name):
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+
     names = [f"tube_{k}_{l}" for k, l in task.grid_indices()]
-    gripper_bodies = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("tool", "fingers")}
     carried_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "carried_tube")
-    joints = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)])
+    joints = np.array([joint_id(f"joint_{j}") for j in range(1, 7)])
+    tcp = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
+    sc = task.scene
+    moving = np.flatnonzero(model.body_weldid != 0)
     return CellModel(
         model=model,
         robot=robot,
         task=task,
         joint_ids=joints,
         qpos_adr=model.jnt_qposadr[joints],
-        tcp_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp"),
+        finger_qpos=model.jnt_qposadr[[joint_id("finger_left"), joint_id("finger_right")]],
+        tcp_site=tcp,
         tube_geoms=np.array([geom_id(n) for n in names]),
         tube_visuals=np.array([geom_id(n + "_visual") for n in names]) if visuals else np.zeros(0, int),
         carried_qpos=int(model.jnt_qposadr[model.body_jntadr[carried_body]]),
-        carried_geoms=np.flatnonzero(model.geom_bodyid == carried_body),
-        gripper_geoms=np.flatnonzero(np.isin(model.geom_bodyid, list(gripper_bodies))),
+        carried_body=int(carried_body),
+        carried_geoms=np.flatnonzero((model.geom_bodyid == carried_body) & (model.geom_contype > 0)),
+        reach=_reach(model, joints, float(np.hypot(sc.tube_height, sc.tube_radius)), tcp),
+        floor_geom=geom_id("box_floor"),
+        moving=moving,
+        radius=np.array([_radius(model, b) for b in moving]),
     )
+
+
+def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
+    """Robot links that the gripper touches with the wrist straight (A5 = 0, the rest at home):
+    its mount lies inside the wrist by design (a flange at the wrist centre, like the paper
+    robot's), so those pairs are no check of the program."""
+    data = mujoco.MjData(model)
+    q = robot.home.copy()
+    q[4] = np.clip(0.0, robot.lower[4], robot.upper[4])
+    joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
+    data.qpos[model.jnt_qposadr[joints]] = q
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_collision(model, data)
+    gripper = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in GRIPPER_BODIES}
+    links = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b): b for b in BODIES}
+    found = set()
+    for c in data.contact[: data.ncon]:
+        a, b = (int(model.geom_bodyid[g]) for g in c.geom)
+        if c.dist < 0 and ({a, b} & gripper) and ({a, b} & set(links)):
+            found.add(links[a if a in links else b])
+    return sorted(found)
+
+
+def _radius(model: mujoco.MjModel, body: int) -> float:
+    """Farthest collider point [m] of ``body`` from its origin."""
+    geoms = [g for g in np.flatnonzero(model.geom_bodyid == body) if model.geom_contype[g] or model.geom_conaffinity[g]]
+    return max((float(np.linalg.norm(model.geom_pos[g]) + model.geom_rbound[g]) for g in geoms), default=0.0)

@@ -1,0 +1,266 @@
+"""The checks of a replay, one function each, in one registry.
+
+A motion check reads a :class:`MotionRecord` (the trajectory and what MuJoCo measured at every
+sample) and records failures on the grid point's :class:`PointReport`; a point check reads the
+point's planned cycle. :data:`CHECKS` lists every check with a one-line summary: the report's
+failure counts and the README's check table are built from it, so a new check is one decorated
+function here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cycle import PointCycle, Trajectory
+from .geometry import rotation_angle_between
+from .program import ProgramPoint
+from .robots import Robot
+from .task import Task
+
+TCP_TOLERANCE = 1e-6  # [m] and [rad]
+JUMP = np.radians(10.0)  # joint step that is a jump, not a motion [rad]
+SAMPLE_TOLERANCE = 1e-6  # program q against the replayed motion at its samples [rad]
+LIMIT_TOLERANCE = 1e-9  # [rad]
+
+
+@dataclass
+class Failure:
+    """One failed check: its name, the motion, the first failing step of that motion, a sentence,
+    and the bodies involved (collisions and clearances)."""
+
+    check: str
+    motion: str
+    step: int
+    detail: str
+    bodies: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        out = {"check": self.check, "motion": self.motion, "step": self.step, "detail": self.detail}
+        return out | ({"bodies": list(self.bodies)} if self.bodies else {})
+
+
+@dataclass
+class MotionSummary:
+    """Per motion of a point: its name, samples, and the largest body-point displacement between
+    two samples that the replay checked [m] (the bound of :meth:`vjsim.cycle.CyclePlanner.displacement`)."""
+
+    name: str
+    steps: int
+    max_step: float
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "steps": self.steps, "max_step_mm": round(self.max_step * 1e3, 6)}
+
+
+@dataclass
+class PointReport:
+    """The result of one grid point: its failures (none: passed), the steps replayed, its motions."""
+
+    index: tuple[int, int]
+    failures: list[Failure] = field(default_factory=list)
+    steps: int = 0
+    motions: list[MotionSummary] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+    def fail(self, check: str, motion: str, steps: np.ndarray, detail: str, bodies: tuple[str, ...] = ()) -> None:
+        """Record a check that failed at the motion steps ``steps`` (non-empty int array)."""
+        if check not in CHECKS:
+            raise KeyError(f"unregistered check {check!r}")
+        more = f" (first of {len(steps)} steps)" if len(steps) > 1 else ""
+        self.failures.append(Failure(check, motion, int(steps[0]), detail + more, bodies))
+
+
+@dataclass
+class Proximity:
+    """Pairs of bodies closer than the clearance along one motion: per pair (named by body, or by
+    geom for world geometry), the steps and the smallest signed distance [m] (< 0: penetration)."""
+
+    steps: dict[tuple[str, str], list[int]] = field(default_factory=dict)
+    distance: dict[tuple[str, str], float] = field(default_factory=dict)
+
+    def add(self, pair: tuple[str, str], step: int, dist: float) -> None:
+        self.steps.setdefault(pair, []).append(step)
+        self.distance[pair] = min(self.distance.get(pair, np.inf), dist)
+
+
+@dataclass
+class MotionRecord:
+    """What the replay measured along one trajectory: the model's TCP ``(n, 3)``, ``(n, 3, 3)``,
+    the pairs within the clearance, the clearance [m], the joint ranges ``(6, 2)`` [rad], the
+    per-step displacement bound ``(n − 1,)`` [m], and the robot."""
+
+    trajectory: Trajectory
+    tcp_pos: np.ndarray
+    tcp_rot: np.ndarray
+    proximity: Proximity
+    clearance: float
+    jnt_range: np.ndarray
+    displacement: np.ndarray
+    robot: Robot
+
+
+@dataclass(frozen=True)
+class Check:
+    """A registered check: its report name, one line for the README, and whether it runs per
+    motion (on a :class:`MotionRecord`) or per point (on the point and its cycle)."""
+
+    name: str
+    summary: str
+    scope: str
+    run: Callable | None
+
+
+CHECKS: dict[str, Check] = {}
+
+
+def check(name: str, summary: str, scope: str = "motion"):
+    """Register the decorated function as the check ``name``."""
+
+    def register(function: Callable) -> Callable:
+        CHECKS[name] = Check(name, summary, scope, function)
+        return function
+
+    return register
+
+
+def motion_checks() -> list[Check]:
+    return [c for c in CHECKS.values() if c.scope == "motion"]
+
+
+def point_checks() -> list[Check]:
+    return [c for c in CHECKS.values() if c.scope == "point"]
+
+
+# -- per motion ------------------------------------------------------------------------------
+
+
+@check("joint_limit", "every sample's joint values inside the model's joint ranges")
+def joint_limit(record: MotionRecord, report: PointReport) -> None:
+    t = record.trajectory
+    lo, hi = record.jnt_range[:, 0], record.jnt_range[:, 1]
+    outside = np.flatnonzero(np.any((t.q < lo - LIMIT_TOLERANCE) | (t.q > hi + LIMIT_TOLERANCE), axis=1))
+    if outside.size:
+        q = t.q[outside[0]]
+        j = int(np.argmax(np.maximum(lo - q, q - hi)))
+        report.fail("joint_limit", t.motion, outside, f"A{j + 1} at {np.degrees(q[j]):.2f} deg outside [{np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f}]")
+
+
+@check("joint_speed", "no joint faster than its maximum speed between samples, at the programmed timing")
+def joint_speed(record: MotionRecord, report: PointReport) -> None:
+    t, robot = record.trajectory, record.robot
+    if len(t.q) < 2:
+        return
+    speed = np.abs(np.diff(t.q, axis=0)) / np.maximum(t.dt, 1e-12)[:, None]
+    fast = np.flatnonzero(np.any(speed > robot.max_speed * (1 + 1e-6), axis=1))
+    if fast.size:
+        j = int(np.argmax(speed[fast[0]] / robot.max_speed))
+        report.fail("joint_speed", t.motion, fast + 1, f"A{j + 1} at {np.degrees(speed[fast[0], j]):.0f} deg/s, max {np.degrees(robot.max_speed[j]):.0f} deg/s")
+
+
+@check("discontinuity", "no joint jump between samples and no configuration change along a LIN motion")
+def discontinuity(record: MotionRecord, report: PointReport) -> None:
+    t, robot = record.trajectory, record.robot
+    if len(t.q) > 1:
+        step = np.abs(np.diff(t.q, axis=0))
+        jumps = np.flatnonzero(np.any(step > JUMP, axis=1))
+        if jumps.size:
+            j = int(np.argmax(step[jumps[0]]))
+            report.fail("discontinuity", t.motion, jumps + 1, f"A{j + 1} jumps {np.degrees(step[jumps[0], j]):.1f} deg in one step")
+    if t.config is not None:
+        changed = np.flatnonzero(robot.configuration(t.q) != t.config)
+        if changed.size:
+            report.fail("discontinuity", t.motion, changed, f"configuration changes from {t.config} to {int(robot.configuration(t.q[changed[0]]))}")
+
+
+@check("collision", "no two bodies that must not touch interpenetrate (robot links, gripper, held tube, standing tubes, box, table, pedestal, obstacles)")
+def collision(record: MotionRecord, report: PointReport) -> None:
+    _proximity(record, report, deep=True)
+
+
+@check("clearance", "no two such bodies come closer than the clearance (MuJoCo distances within the geoms' margin)")
+def clearance(record: MotionRecord, report: PointReport) -> None:
+    _proximity(record, report, deep=False)
+
+
+def _proximity(record: MotionRecord, report: PointReport, deep: bool) -> None:
+    p = record.proximity
+    for pair, steps in p.steps.items():
+        d = p.distance[pair]
+        if deep and d < 0.0:
+            report.fail("collision", record.trajectory.motion, np.unique(steps), f"{pair[0]} hits {pair[1]}, {-d * 1e3:.2f} mm deep", pair)
+        elif not deep and d >= 0.0:
+            report.fail("clearance", record.trajectory.motion, np.unique(steps),
+                        f"{pair[0]} and {pair[1]} {d * 1e3:.2f} mm apart, clearance {record.clearance * 1e3:.2f} mm", pair)  # fmt: skip
+
+
+@check("tcp_error", "the model's TCP site on the commanded pose at every sample (the MuJoCo model agrees with the kinematics)")
+def tcp_error(record: MotionRecord, report: PointReport) -> None:
+    t = record.trajectory
+    dp = np.linalg.norm(record.tcp_pos - t.T_tcp[:, :3, 3], axis=-1)
+    dr = rotation_angle_between(record.tcp_rot, t.T_tcp[:, :3, :3])
+    off = np.flatnonzero((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE))
+    if off.size:
+        i = off[0]
+        reach = "" if t.v is None or t.v[i] == 0 else f"; commanded pose out of reach by {abs(t.v[i]) * 1e3:.2f} mm"
+        report.fail("tcp_error", t.motion, off, f"tcp {dp[i] * 1e3:.4f} mm and {np.degrees(dr[i]):.5f} deg from the commanded pose{reach}")
+
+
+# -- per point -------------------------------------------------------------------------------
+
+
+@check("program", "the program's joint values and poses are those of the lift its task and alpha define", scope="point")
+def program_consistency(point: ProgramPoint, cycle: PointCycle, report: PointReport) -> None:
+    lift, samples = cycle.lift, cycle.samples
+    wrong = np.flatnonzero(np.abs(lift.q[samples] - point.q).max(axis=-1) > SAMPLE_TOLERANCE)
+    if wrong.size:
+        j = int(np.argmax(np.abs(lift.q[samples[wrong[0]]] - point.q[wrong[0]])))
+        report.fail("program", "lift", samples[wrong], f"program q at sample {wrong[0]} differs from the interpolated lift at A{j + 1} "
+                    f"by {np.degrees(abs(lift.q[samples[wrong[0]], j] - point.q[wrong[0], j])):.4f} deg")  # fmt: skip
+    dp = np.linalg.norm(point.poses[:, :3, 3] - lift.T_tcp[samples, :3, 3], axis=-1)
+    dr = rotation_angle_between(point.poses[:, :3, :3], lift.T_tcp[samples, :3, :3])
+    bad = np.flatnonzero((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE))
+    if bad.size:
+        report.fail("program", "lift", samples[bad], f"program pose at sample {bad[0]} is {dp[bad[0]] * 1e3:.3f} mm and "
+                    f"{np.degrees(dr[bad[0]]):.4f} deg from the lift of its task and alpha")  # fmt: skip
+
+
+@check("unreachable", "the drop-off is reachable in the point's configuration", scope="point")
+def unreachable(point: ProgramPoint, cycle: PointCycle, report: PointReport) -> None:
+    if cycle.place_out_of_reach:
+        report.fail("unreachable", "place", np.array([0]), f"the drop-off is out of reach in configuration {point.config} by {cycle.place_out_of_reach * 1e3:.1f} mm")
+
+
+@check("not_admissible", "the optimiser found an admissible lift (else the point is not replayed)", scope="point")
+def not_admissible(point: ProgramPoint, cycle: PointCycle | None, report: PointReport) -> None:
+    if not point.admissible:
+        report.fail("not_admissible", "lift", np.array([0]), f"the optimiser found no admissible lift: {point.reason()}")
+
+
+def cell_differences(mine: Task, theirs: Task) -> list[str]:
+    """What differs between the program's own cell and the one validated, key by key (task-file keys)."""
+    diffs = []
+    for key, a, b in (
+        ("scene", _scene_dict(mine), _scene_dict(theirs)),
+        ("scene.obstacle", mine.scene.obstacles, theirs.scene.obstacles),
+        ("gripper", mine.gripper, theirs.gripper),
+        ("place", (mine.place_xyz, mine.place_abc), (theirs.place_xyz, theirs.place_abc)),
+    ):
+        if a != b:
+            diffs.append(key)
+    return diffs
+
+
+def _scene_dict(task: Task) -> dict:
+    return {k: v for k, v in task.to_dict()["scene"].items() if k != "obstacle"}
+
+
+@check("cell", "the drop-off validated is the program's own (validate --task with another drop-off never passes)", scope="cell")
+def same_drop_off(mine: Task, theirs: Task, report: PointReport) -> None:
+    if (mine.place_xyz, mine.place_abc) != (theirs.place_xyz, theirs.place_abc):
+        report.fail("cell", "place", np.array([0]), f"the drop-off validated ({theirs.source}) is not the program's own: the program's drop-off is not proven")
