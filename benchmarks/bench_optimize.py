@@ -58,7 +58,7 @@ def run_slsqp(task, robot, geometry):
             cost = _cost_function(robot, geometry, np.array([p]), np.array([task.config]))
 
             def f(x):
-                return float(cost(geometry.sample_alphas(x[:1], x[1:])).sum())
+                return float(cost(geometry.sample_alphas(x[:1], x[1:])).sum())  # noqa: B023 - used within the iteration
 
             alphas[p] = minimize(f, np.full(2, task.lift_alpha), method="SLSQP").x
         return evaluate(robot, geometry, np.arange(task.n_points), alphas[:, 0], alphas[:, 1], task.config)

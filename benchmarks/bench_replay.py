@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import mujoco
+
 from vjsim.pipeline import optimize_task
 from vjsim.replay import replay_program
 from vjsim.scene import build_cell

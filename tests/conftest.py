@@ -2,6 +2,10 @@
 
 MuJoCo picks its OpenGL backend at import, so the test process chooses EGL (Mesa) before any
 test imports mujoco, unless MUJOCO_GL is set already; OSMesa is tested in child processes.
+
+Tests that render take the ``egl`` or ``osmesa`` fixture: where the machine cannot make that
+context (no libEGL, no libOSMesa) they skip with the reason, unless ``VJSIM_REQUIRE_GL`` names
+the backend (``.ci/run`` sets ``egl,osmesa``), which turns the skip into a failure.
 """
 
 import dataclasses
@@ -11,7 +15,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 
+from vjsim.gl import probe
 from vjsim.pipeline import optimize_task
+from vjsim.robots import load_robot
 from vjsim.task import builtin_task_path, load_task
 
 
@@ -24,4 +30,26 @@ def small_task():
 
 @pytest.fixture(scope="session")
 def small_program(small_task):
-    return optimize_task(small_task).program
+    return optimize_task(small_task, load_robot(small_task.robot)).program
+
+
+def _backend(name: str) -> str:
+    error = probe(name)
+    if error is None:
+        return name
+    message = f"no {name.upper()} context here (MUJOCO_GL={name}: {error})"
+    if name in os.environ.get("VJSIM_REQUIRE_GL", "").split(","):
+        pytest.fail(f"{message}, and VJSIM_REQUIRE_GL requires it")
+    pytest.skip(message)
+
+
+@pytest.fixture(scope="session")
+def egl():
+    """EGL works here (else skip, or fail under VJSIM_REQUIRE_GL)."""
+    return _backend("egl")
+
+
+@pytest.fixture(scope="session")
+def osmesa():
+    """OSMesa works here (else skip, or fail under VJSIM_REQUIRE_GL)."""
+    return _backend("osmesa")

@@ -3,7 +3,16 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vjsim.geometry import abc_to_matrix, inverse, pose, rot_x, rot_z, rotation_angle_between, unwrap, wrap_angle
+from vjsim.geometry import (
+    abc_to_matrix,
+    inverse,
+    pose,
+    rot_x,
+    rot_z,
+    rotation_angle_between,
+    unwrap,
+    wrap_angle,
+)
 
 
 def test_wrap_angle_maps_into_the_half_open_interval():

@@ -155,8 +155,8 @@ def test_virtual_joint_reproduces_far_and_deep_poses(name):
             assert dp.max() < 1e-9 and dr.max() < 1e-9, (config, outside)
             if outside:
                 assert np.all(v > 0.5)
-            elif config % 4 < 2:
-                assert np.all(v < 0) and np.all(v > -(p.forearm - p.c2) - 1e-3)
+            elif config % 4 < 2:  # the wrist centre at the shoulder: the forearm must become as long as the upper arm
+                assert np.allclose(v, p.c2 - p.forearm, atol=1e-3)
 
 
 @pytest.mark.parametrize("name", vjsim.robot_names())

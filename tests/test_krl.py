@@ -11,6 +11,7 @@ from vjsim.errors import InputError
 from vjsim.geometry import abc_to_matrix, inverse, matrix_to_abc
 from vjsim.krl import KrlOptions, export_krl, krl_name, status_turn
 from vjsim.pipeline import optimize_task
+from vjsim.robots import load_robot
 from vjsim.task import parse_task_text
 
 TASK = """name = "krl-cell"
@@ -52,7 +53,7 @@ def pose_of(fields):
 @pytest.fixture(scope="module")
 def program():
     task = parse_task_text(TASK, "krl.toml")
-    prog = optimize_task(task).program
+    prog = optimize_task(task, load_robot(task.robot)).program
     # one point made inadmissible, to see it left out
     points = list(prog.points)
     points[5] = dataclasses.replace(points[5], admissible=False)
@@ -95,7 +96,7 @@ def test_positions_reproduce_the_program(tmp_path, program, base):
     assert ("$BASE = BASE_BOX" in text) == (base == "box")
     assert text.count("LIN ") == 2 * program.admissible
     # every name used in the .src is declared in the .dat, and is KRL-legal
-    used = set(re.findall(r"^(?:PTP|LIN) (\w+)", text, flags=re.M))
+    used = set(re.findall(r"^(?:PTP|LIN) (\w+)", text, flags=re.MULTILINE))
     assert used <= set(decls)
     assert all(re.fullmatch(r"[A-Za-z]\w{0,23}", name) for name in decls)
 
@@ -135,7 +136,7 @@ def test_status_and_turn_of_known_kr6_poses():
 
 def test_non_kuka_robot_exports_without_status(tmp_path):
     task = parse_task_text(TASK.replace('"kr6r700sixx"', '"irb2400"').replace("300.0, -60.0, 0.0", "900.0, -60.0, 300.0"), "abb.toml")
-    program = optimize_task(task).program
+    program = optimize_task(task, load_robot(task.robot)).program
     assert program.admissible > 0
     src, dat = export_krl(program, tmp_path, KrlOptions(name="abb cell"))
     text = dat.read_text()

@@ -7,7 +7,13 @@ import pytest
 
 import vjsim
 from vjsim.lift import LiftGeometry, solve_samples
-from vjsim.objective import SMOOTHING_ANGLE, lift_derivatives, sample_cost, smooth_limit_distance, smooth_plus
+from vjsim.objective import (
+    SMOOTHING_ANGLE,
+    lift_derivatives,
+    sample_cost,
+    smooth_limit_distance,
+    smooth_plus,
+)
 from vjsim.optimize import evaluate
 from vjsim.task import builtin_task_path, load_task, parse_task_text
 
@@ -76,7 +82,7 @@ def test_gradient_and_hessian_against_finite_differences():
         cost, geometry = _paper_cost(point)
 
         def f(a0, a1):
-            return cost(geometry.sample_alphas(np.atleast_1d(a0), np.atleast_1d(a1))).sum(axis=-1)[0]
+            return cost(geometry.sample_alphas(np.atleast_1d(a0), np.atleast_1d(a1))).sum(axis=-1)[0]  # noqa: B023 - used within the iteration
 
         checked = 0
         for a0, a1 in rng.uniform(-np.pi, np.pi, size=(20, 2)):

@@ -10,6 +10,7 @@ from vjsim.lift import LiftGeometry
 from vjsim.optimize import OptimizerOptions, evaluate, optimize_grid, taught_program
 from vjsim.pipeline import optimize_task
 from vjsim.program import program_to_dict
+from vjsim.robots import load_robot
 from vjsim.task import builtin_task_path, load_task, parse_task_text
 
 STEP = np.radians(3.0)
@@ -117,10 +118,10 @@ def test_auto_config_is_at_least_as_good_as_each_slot():
 
 def test_program_is_deterministic_and_consistent():
     task, robot, geometry = _small("paper_box", (4, 4), (0.12, 0.12), 0.1)
-    a = program_to_dict(optimize_task(task).program)
-    b = program_to_dict(optimize_task(task).program)
+    a = program_to_dict(optimize_task(task, load_robot(task.robot)).program)
+    b = program_to_dict(optimize_task(task, load_robot(task.robot)).program)
     assert a == b
-    for point in optimize_task(task).program.points:
+    for point in optimize_task(task, load_robot(task.robot)).program.points:
         # the commanded joints reproduce the TCP poses, are continuous and in the limits
         T = robot.fk(point.q) @ task.T_flange_tcp
         if point.admissible:

@@ -1,5 +1,7 @@
 """The paper's figures: files, and the workspace classes against the exact checks."""
 
+import dataclasses
+
 import numpy as np
 from PIL import Image
 
@@ -8,10 +10,11 @@ from vjsim.lift import LiftGeometry
 from vjsim.optimize import evaluate
 from vjsim.pipeline import PLOT_FILES, run_optimize
 from vjsim.plots import ADMISSIBLE, LIMITS, UNREACHABLE, lift_status, workspace_status
+from vjsim.robots import load_robot
 
 
 def test_plots_are_written(tmp_path, small_task):
-    outcome = run_optimize(small_task, tmp_path, plots=True)
+    outcome = run_optimize(small_task, load_robot(small_task.robot), tmp_path, plots=True)
     for name in PLOT_FILES:
         image = Image.open(tmp_path / name)
         assert image.format == "PNG" and image.size[0] > 400
@@ -29,6 +32,7 @@ def test_workspace_classes_match_single_pose_checks(small_task):
     # the same poses as one-sample lifts of zero height: admissible where the map says so
     geometry = LiftGeometry.from_task(small_task)
     T = np.stack([u.ravel(), w.ravel(), np.zeros(u.size), np.ones(u.size)], axis=-1) @ small_task.T_base_box.T
-    geometry = geometry.__class__(**{**geometry.__dict__, "points": T[:, :3], "lam": np.zeros(1)})
+    fingers = dataclasses.replace(geometry.fingers, neighbours=np.zeros((u.size, 0, 2)))  # single poses: no tubes around
+    geometry = dataclasses.replace(geometry, points=T[:, :3], lam=np.zeros(1), fingers=fingers)
     result = evaluate(robot, geometry, np.arange(u.size), np.zeros(u.size), np.zeros(u.size), np.zeros(u.size, int))
     assert np.array_equal(lift_status(result.slack, result.admissible), codes.ravel())

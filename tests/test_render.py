@@ -8,13 +8,14 @@ import sys
 import imageio.v3 as iio
 import numpy as np
 import pytest
-
 from cells import kr6_cell
+
 from vjsim.pipeline import optimize_task
 from vjsim.program import write_program
 from vjsim.render import RenderOptions, render_video
 from vjsim.replay import replay_program
 from vjsim.report import point_statuses, report_dict
+from vjsim.robots import load_robot
 from vjsim.task import parse_task_text
 
 TASK = kr6_cell("film")
@@ -23,11 +24,11 @@ SMALL = RenderOptions(width=320, height=240, frames_per_motion=3, quiet=True)
 
 @pytest.fixture(scope="module")
 def film_program():
-    return optimize_task(parse_task_text(TASK, "film.toml")).program
+    return optimize_task(task := parse_task_text(TASK, "film.toml"), load_robot(task.robot)).program
 
 
 def _statuses(program):
-    return point_statuses(report_dict(program, replay_program(program), 1e-3))
+    return point_statuses(report_dict(program, replay_program(program, load_robot(program.robot))))
 
 
 def _red(frames):
@@ -37,35 +38,35 @@ def _red(frames):
     return ((r > 120) & (g < 0.3 * r) & (b < 0.3 * r)).mean(axis=(1, 2))
 
 
-def test_video_frames_sizes_change_and_decode(tmp_path, film_program):
+def test_video_frames_sizes_change_and_decode(tmp_path, film_program, egl):
     statuses = _statuses(film_program)
     assert statuses == ["passed"] * 4
     for suffix in (".mp4", ".gif"):
         out = tmp_path / f"unload{suffix}"
-        stats = render_video(film_program, statuses, out, SMALL, stills=tmp_path / "stills")
+        stats = render_video(film_program, load_robot(film_program.robot), statuses, out, SMALL, stills=tmp_path / "stills")
         frames = iio.imread(out)
         assert frames.shape == (stats.frames, 240, 320, 3)
-        assert stats.frames == 1 + 4 * 3 * 3  # the start, then 4 points x (approach PTP, LIN down, lift) x 3 frames
+        assert stats.frames == 1 + 4 * (3 * 3 + 1)  # the start, then 4 points x (approach PTP, LIN down, lift: 3 frames; grip: 1)
         assert frames.std() > 20  # not blank
         moving = np.abs(np.diff(frames.astype(int), axis=0)).mean(axis=(1, 2, 3))
-        assert moving.min() > 0.3  # the robot moves between any two frames
+        assert moving.min() > 0.03  # something moves between any two frames (at the grip only the fingers, 2 mm)
         assert _red(frames).max() < 0.001  # nothing failed, nothing red
     still = iio.imread(tmp_path / "stills" / "overview.png")
     assert still.shape == (240, 320, 3) and still.std() > 20
     assert sorted(p.name for p in tmp_path.iterdir()) == ["stills", "unload.gif", "unload.mp4"]
 
 
-def test_failure_colour_appears_for_a_failing_point(tmp_path, film_program):
+def test_failure_colour_appears_for_a_failing_point(tmp_path, film_program, egl):
     crowded = parse_task_text(TASK + "[[scene.obstacle]]\nxyz = [300.0, -60.0, 50.0]\nsize = [20.0, 20.0, 20.0]\n", "crowded.toml")
     program = dataclasses.replace(film_program, task=crowded)
     statuses = _statuses(program)
     assert statuses[0] == "failed" and "passed" in statuses
     out = tmp_path / "failing.mp4"
-    render_video(program, statuses, out, dataclasses.replace(SMALL, points=(0, 1)), stills=tmp_path / "stills")
+    render_video(program, load_robot(program.robot), statuses, out, dataclasses.replace(SMALL, points=(0, 1)), stills=tmp_path / "stills")
     frames = iio.imread(out)
     assert _red(frames).max() > 0.0005  # the failed tube, red, travels with the gripper
     failing = _red(iio.imread(tmp_path / "stills" / "overview.png")[None])[0]
-    render_video(film_program, _statuses(film_program), tmp_path / "clean.mp4", dataclasses.replace(SMALL, points=(0,)), stills=tmp_path / "clean")
+    render_video(film_program, load_robot(film_program.robot), _statuses(film_program), tmp_path / "clean.mp4", dataclasses.replace(SMALL, points=(0,)), stills=tmp_path / "clean")
     clean = _red(iio.imread(tmp_path / "clean" / "overview.png")[None])[0]
     assert failing > clean + 0.0005  # and stays red in the box (the legend's red text is in both)
 
@@ -74,7 +75,7 @@ def _cli(*args, env=None):
     return subprocess.run([sys.executable, "-m", "vjsim", *args], capture_output=True, text=True, env=env)
 
 
-def test_egl_and_osmesa_render_the_same_scene(tmp_path, film_program):
+def test_egl_and_osmesa_render_the_same_scene(tmp_path, film_program, egl, osmesa):
     program = tmp_path / "program.json"
     write_program(film_program, program)
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}

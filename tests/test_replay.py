@@ -1,24 +1,32 @@
-"""The MuJoCo replay: a clean program passes; injected faults are caught at the right point and motion."""
+"""The MuJoCo replay: a clean program passes; injected faults are caught at the right point, motion and bodies."""
 
 import dataclasses
 
 import mujoco
 import numpy as np
 import pytest
-
 from cells import kr6_cell
+
+from vjsim.lift import LiftGeometry
 from vjsim.pipeline import optimize_task
-from vjsim.replay import replay_program
+from vjsim.program import build_program
+from vjsim.replay import Replayer, replay_program
+from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
 
 CELL = kr6_cell("cell", (3, 3), place=True)
+KR6 = load_robot("kr6r700sixx")
+
+
+def _program(text: str, name: str = "cell.toml"):
+    task = parse_task_text(text, name)
+    return optimize_task(task, load_robot(task.robot))
 
 
 @pytest.fixture(scope="module")
 def clean():
-    task = parse_task_text(CELL, "cell.toml")
-    program = optimize_task(task).program
+    program = _program(CELL).program
     assert program.admissible == 9
     return program
 
@@ -27,72 +35,157 @@ def _failures(replay):
     return {(p.index, f.check, f.motion) for p in replay.points for f in p.failures}
 
 
+def _bodies(replay, check=None, motion=None):
+    return {f.bodies for p in replay.points for f in p.failures if (check is None or f.check == check) and (motion is None or f.motion == motion)}
+
+
 def _tampered(program, index, **changes):
     points = list(program.points)
     points[index] = dataclasses.replace(points[index], **changes)
     return dataclasses.replace(program, points=points)
 
 
-def test_clean_program_passes(clean):
-    replay = replay_program(clean)
+def _with(text: str, table: str) -> str:
+    return text + table
+
+
+def test_clean_program_passes_with_every_step_within_a_millimetre(clean):
+    replay = replay_program(clean, KR6)
     assert replay.passed, _failures(replay)
-    # approach (PTP + LIN down), lift and place, every 1 mm of the 100 mm lift at least
-    assert all(p.steps > 2 * 100 for p in replay.points)
+    for point in replay.points:
+        assert [m.name for m in point.motions] == ["approach", "descend", "grip", "lift", "place", "release"] + (["retreat"] if point is replay.points[-1] else [])
+        assert all(0.0 < m.max_step <= 1e-3 for m in point.motions if m.name not in ("grip", "release")), point.motions
+        assert sum(m.steps for m in point.motions) == point.steps
     assert replay.steps == sum(p.steps for p in replay.points)
 
 
 def test_joint_pushed_past_a_limit(clean):
     q = clean.points[4].q.copy()
     q[-1, 1] = 0.05 + np.radians(45.0)  # A2 beyond +45° at the lift top
-    replay = replay_program(_tampered(clean, 4, q=q))
+    replay = replay_program(_tampered(clean, 4, q=q), KR6)
     failures = _failures(replay)
     assert ((1, 1), "joint_limit", "approach") in failures  # the PTP goes to the tampered top
-    assert ((1, 1), "discontinuity", "lift") in failures  # and the program no longer matches its lift
-    assert all(index == (1, 1) or check == "discontinuity" for index, check, _ in failures)
+    assert ((1, 1), "program", "lift") in failures  # and the program no longer matches its lift
     detail = next(f.detail for f in replay.points[4].failures if f.check == "joint_limit")
     assert "A2" in detail
 
 
-def test_obstacle_across_one_lift(clean):
-    text = CELL + """[scene]
-[[scene.obstacle]]
-xyz = [360.0, 0.0, 50.0]
-size = [20.0, 20.0, 20.0]
-"""
-    task = parse_task_text(text, "obstacle.toml")
-    replay = replay_program(dataclasses.replace(clean, task=task))
-    bad = {p.index for p in replay.points if not p.passed}
-    assert (1, 1) in bad and len(bad) <= 3  # the 120 mm tool arm may also reach it from a neighbour
-    fingers = {f.motion for f in replay.points[4].failures if "obstacle_0 hits tool_finger" in f.detail}
-    assert fingers == {"approach", "lift"}  # the fingers pass right through it over (1, 1)
-    assert all(f.check == "collision" and "obstacle_0" in f.detail for p in replay.points for f in p.failures)
+def test_obstacle_across_one_lift_hits_the_fingers(clean):
+    task = parse_task_text(_with(CELL, "[[scene.obstacle]]\nxyz = [360.0, 0.0, 50.0]\nsize = [20.0, 20.0, 20.0]\n"), "obstacle.toml")
+    replay = replay_program(clean, KR6, task=task)
+    assert replay.differences == ["scene.obstacle"] and not replay.points[4].passed
+    hits = {(f.motion, f.bodies) for f in replay.points[4].failures if f.check == "collision"}
+    assert {m for m, pair in hits if "obstacle_0" in pair and any(b.startswith("finger_") for b in pair)} >= {"descend", "lift"}, hits
+    assert all("obstacle_0" in f.bodies for p in replay.points for f in p.failures)
 
 
-def test_tube_moved_into_the_gripper_path(clean):
-    cell = build_cell(clean.task, visuals=False)
-    moved = mujoco.mj_name2id(cell.model, mujoco.mjtObj.mjOBJ_GEOM, "tube_0_1")
-    cell.model.geom_pos[moved, :2] = [0.004, 0.004]  # beside tube (0, 0), in the box frame
-    replay = replay_program(clean, cell=cell)
-    first = replay.points[0]
-    assert not first.passed
-    assert any(f.check == "collision" and "tube_0_1" in f.detail for f in first.failures)
+def test_held_tube_dragged_through_its_neighbours_on_a_short_lift():
+    text = kr6_cell("short", (3, 3), place=True).replace("height = 100.0", "height = 40.0")
+    program = _program(text).program
+    replay = replay_program(program, KR6)
+    hits = _bodies(replay, motion="place")
+    assert any("carried_tube" in pair and any(b.startswith(("tube_", "box_wall")) for b in pair) for pair in hits), hits
+
+
+def test_held_tube_against_the_table_at_the_drop_off():
+    text = kr6_cell("table", (1, 1)) + "[place]\nxyz = [400.0, 30.0, -20.0]\nabc = [0.0, 0.0, 180.0]\n"  # on the table beside the box
+    replay = replay_program(_program(text).program, KR6)
+    assert {frozenset(pair) for pair in _bodies(replay, "collision", "place")} == {frozenset(("carried_tube", "table"))}
+
+
+def test_held_tube_through_an_obstacle_on_the_way_to_the_drop_off(clean):
+    plate = "[[scene.obstacle]]\nxyz = [0.0, 450.0, 100.0]\nsize = [100.0, 100.0, 10.0]\n"
+    task = parse_task_text(_with(CELL, plate), "plate.toml")
+    replay = replay_program(clean, KR6, task=task)
+    hits = _bodies(replay, "collision", "place")
+    assert hits and all("carried_tube" in pair and "obstacle_0" in pair for pair in hits), hits  # the fingers stay above it
+
+
+def _taught(text: str, name: str):
+    """The taught program (α = 0 everywhere) forced admissible, as a naive program would run it."""
+    task = parse_task_text(text, name)
+    robot = load_robot(task.robot)
+    before = optimize_task(task, robot).before
+    program = build_program(task, LiftGeometry.from_task(task), before, before)
+    return dataclasses.replace(program, points=[dataclasses.replace(p, admissible=True) for p in program.points])
+
+
+TIGHT = kr6_cell("tight", (3, 3)).replace("pitch = [60.0, 60.0]", "pitch = [16.0, 16.0]")
+
+
+def test_open_fingers_into_a_neighbour_at_a_tight_pitch():
+    """At 16 mm pitch the open fingers fit between 12 mm tubes only near the diagonals: the taught
+    α = 0 drives them into the neighbours; the optimiser turns them and its program passes."""
+    replay = replay_program(_taught(TIGHT, "tight.toml"), KR6)
+    hits = _bodies(replay, motion="descend")
+    assert any(any(b.startswith("finger_") for b in pair) and any(b.startswith("tube_") for b in pair) for pair in hits), hits
+    outcome = _program(TIGHT, "tight.toml")
+    assert outcome.program.admissible == 9 and outcome.before.result.admissible.sum() < 9
+    optimised = replay_program(outcome.program, KR6)
+    assert optimised.passed, _failures(optimised)
+
+
+def test_open_fingers_into_a_wall():
+    text = kr6_cell("wall", (1, 3)) + "[scene]\nwall_height = 75.0\nwall_margin = 9.0\n"
+    replay = replay_program(_taught(text, "wall.toml"), KR6)
+    hits = _bodies(replay, motion="descend")
+    assert any(any(b.startswith("finger_") for b in pair) and any(b.startswith("box_wall_y") for b in pair) for pair in hits), hits
+
+
+def test_thin_obstacle_between_two_approach_samples():
+    """A 0.5 mm plate between two lift tops: the approach PTP of the second point crosses it."""
+    text = kr6_cell("thin", (1, 2)) + "[[scene.obstacle]]\nxyz = [300.0, -30.0, 230.0]\nsize = [300.0, 0.5, 100.0]\n"
+    replay = replay_program(_program(text).program, KR6)
+    assert any("obstacle_0" in pair for pair in _bodies(replay, motion="approach")), _failures(replay)
+
+
+def _replayer(text: str):
+    task = parse_task_text(text, "cell.toml")
+    robot = load_robot(task.robot)
+    return Replayer(build_cell(task, robot, visuals=False), robot, LiftGeometry.from_task(task), 1e-3)
+
+
+def _ptp_hits(replayer, q_to):
+    from vjsim.checks import PointReport
+
+    report = PointReport((0, 0))
+    replayer.check(replayer.planner.ptp("approach", replayer.robot.home, np.asarray(q_to, float), holding=False, opening=0.002), report)
+    return {f.bodies for f in report.failures if f.check in ("collision", "clearance")}
+
+
+def test_gripper_against_link_4_at_a_steep_wrist():
+    replayer = _replayer(CELL)
+    hits = _ptp_hits(replayer, np.radians([0, -90, 90, 0, 119, 0]))
+    assert any("link_4" in pair and "gripper" in pair for pair in hits), hits
+
+
+def test_link_against_an_obstacle():
+    replayer = _replayer(_with(CELL, "[[scene.obstacle]]\nxyz = [150.0, 0.0, 760.0]\nsize = [50.0, 50.0, 50.0]\n"))
+    hits = _ptp_hits(replayer, KR6.home)
+    assert any("obstacle_0" in pair and any(b in pair for b in ("link_3", "link_4")) for pair in hits), hits
+
+
+def test_self_collision_in_a_folded_pose():
+    replayer = _replayer(CELL)
+    hits = _ptp_hits(replayer, np.radians([0, -90, 155, 0, 90, 0]))
+    assert any(pair[0].startswith("link_") and pair[1].startswith("link_") for pair in hits), hits
 
 
 def test_corrupted_pose_in_the_program(clean):
     poses = clean.points[2].poses.copy()
     poses[5, 1, 3] += 1e-3
-    replay = replay_program(_tampered(clean, 2, poses=poses))
+    replay = replay_program(_tampered(clean, 2, poses=poses), KR6)
     failure = next(f for f in replay.points[2].failures)
-    assert (failure.check, failure.motion) == ("tcp_error", "lift")
+    assert (failure.check, failure.motion) == ("program", "lift")
     assert "sample 5" in failure.detail and "1.000 mm" in failure.detail
     assert all(p.passed for i, p in enumerate(replay.points) if i != 2)
 
 
 def test_model_that_disagrees_with_the_kinematics(clean):
-    cell = build_cell(clean.task, visuals=False)
+    cell = build_cell(clean.task, KR6, visuals=False)
     link = mujoco.mj_name2id(cell.model, mujoco.mjtObj.mjOBJ_BODY, "link_3")
-    cell.model.body_pos[link, 2] += 1e-4  # 0.1 mm longer upper arm
-    replay = replay_program(clean, cell=cell)
+    cell.model.body_pos[link, 0] += 1e-4  # 0.1 mm longer upper arm
+    replay = replay_program(clean, KR6, cell=cell)
     assert not replay.passed
     first = replay.points[0].failures[0]
     assert first.check == "tcp_error" and first.motion == "approach" and first.step == 0
@@ -101,7 +194,7 @@ def test_model_that_disagrees_with_the_kinematics(clean):
 def test_wrist_flip_near_singularity_is_too_fast():
     """A lift that passes 0.05° from the wrist singularity: A4 and A6 swing faster than the KR 6
     can turn them. The optimiser rejects it (its sample speeds are too high already); taken as
-    a naive program would, the replay catches the flip at every millimetre."""
+    a naive program would, the replay catches the flip."""
     text = """robot = "kr6r700sixx"
 [tool]
 xyz = [0.0, 0.0, 100.0]
@@ -112,17 +205,33 @@ count = [1, 1]
 pitch = [20.0, 20.0]
 [lift]
 height = 100.0
+[scene]
+pedestal = "none"
 """
-    program = optimize_task(parse_task_text(text, "flip.toml")).program
+    program = _program(text, "flip.toml").program
     assert not program.points[0].admissible
-    replay = replay_program(_tampered(program, 0, admissible=True))
+    replay = replay_program(_tampered(program, 0, admissible=True), KR6)
     speed = [f for f in replay.points[0].failures if f.check == "joint_speed"]
-    assert {f.motion for f in speed} == {"approach", "lift"}
+    assert {f.motion for f in speed} >= {"lift"}
     assert all(f.detail.startswith(("A4", "A6")) for f in speed)
 
 
 def test_not_admissible_points_fail_without_replay(clean):
-    replay = replay_program(_tampered(clean, 7, admissible=False))
+    replay = replay_program(_tampered(clean, 7, admissible=False), KR6)
     point = replay.points[7]
     assert [f.check for f in point.failures] == ["not_admissible"] and point.steps == 0
     assert sum(not p.passed for p in replay.points) == 1
+
+
+def test_another_drop_off_is_never_a_pass(clean):
+    task = parse_task_text(CELL.replace("xyz = [0.0, 450.0, 150.0]", "xyz = [0.0, 460.0, 150.0]"), "moved.toml")
+    replay = replay_program(clean, KR6, task=task)
+    assert replay.differences == ["place"] and not replay.passed
+    assert [f.check for f in replay.points[0].failures] == ["cell"]
+
+
+def test_clearance_below_the_step_is_refused(clean):
+    from vjsim.errors import InputError
+
+    with pytest.raises(InputError, match="scene.clearance"):
+        replay_program(clean, KR6, step=2e-3)

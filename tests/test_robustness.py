@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from cells import paper_cell
+
 from vjsim.cli import main
 
 GOOD = paper_cell("robust")
@@ -83,7 +83,7 @@ PROGRAMS = {
     "nan": (lambda d: json.dumps(d).replace('"slack": 0.0', '"slack": NaN', 1), "non-finite number"),
     "truncated": (lambda d: json.dumps(d)[:-200], "not valid JSON"),
     "string in q": (lambda d: d["points"][1]["q"][2].__setitem__(3, "x"), "points[1].q"),
-    "unknown robot": (lambda d: (d.update(robot="kr1000"), d["task"].update(robot="kr1000")) and None, "task.robot"),
+    "unknown robot": (lambda d: (d.update(robot="kr1000"), d["task"].update(robot="kr1000")) and None, "task.robot"),  # noqa: SIM223
     "empty": (lambda d: "", "not valid JSON"),
 }
 
@@ -134,7 +134,7 @@ def test_usage_errors_exit_2(capsys):
     assert caught.value.code == 2
 
 
-def test_interrupted_render_leaves_no_file(tmp_path, program_file):
+def test_interrupted_render_leaves_no_file(tmp_path, program_file, egl):
     out = tmp_path / "video"
     out.mkdir()
     env = dict(os.environ)
