@@ -1,25 +1,53 @@
-"""MuJoCo replay of the full 25 × 25 unload at 1 mm steps (goal: ≤ 10 s on a 2-core machine).
+"""MuJoCo replay of the full 25 × 25 unload (goal: the paper box under 10 s on a 2-core machine).
 
-Run: ``python benchmarks/bench_replay.py``. Prints, per shipped example task, the replayed steps,
-wall time and steps per second, and, in the same run, the cost of MuJoCo's kinematics plus
-collision detection alone for one step of the same cell, with and without the tube visuals
-(the validation cell leaves them out).
+Run: ``python benchmarks/bench_replay.py [--baseline COMMIT]``. Prints, per shipped example task:
+
+- the replay as validated (meshes where the robot has them, clearance = step = 1 mm): steps,
+  wall time and steps per second with 1 process and with 2;
+- the same with the primitive robot model instead of meshes (KR 6), and with the clearance
+  check off (geom margins 0, only penetrations reported): the cost of each;
+- MuJoCo's kinematics + collision per step of the same cell (the floor under the Python);
+- in the same run, the replay of the baseline commit (default: the last one before the collision
+  model, ``e8bd835``: capsule robots, no gripper fingers, PTP every 0.5° of the leading joint)
+  from a temporary git worktree, on the same tasks.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import mujoco
 
 from vjsim.pipeline import optimize_task
 from vjsim.replay import replay_program
+from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import builtin_task_path, load_task
 
+TASKS = ("paper_box", "kr6_box")
+BASELINE = "e8bd835"
+_OLD = """
+import json, sys, time
+from vjsim.pipeline import optimize_task
+from vjsim.replay import replay_program
+from vjsim.task import builtin_task_path, load_task
+out = {}
+for name in sys.argv[1:]:
+    program = optimize_task(load_task(builtin_task_path(name))).program
+    start = time.perf_counter()
+    replay = replay_program(program)
+    out[name] = [replay.steps, time.perf_counter() - start, sum(p.passed for p in replay.points)]
+print(json.dumps(out))
+"""
 
-def mujoco_step_cost(task, visuals: bool, n: int = 3000) -> float:
-    cell = build_cell(task, visuals=visuals)
+
+def mujoco_step_cost(cell, n: int = 3000) -> float:
     data = mujoco.MjData(cell.model)
     data.qpos[cell.qpos_adr] = cell.robot.home
     start = time.perf_counter()
@@ -29,18 +57,58 @@ def mujoco_step_cost(task, visuals: bool, n: int = 3000) -> float:
     return (time.perf_counter() - start) / n
 
 
+def timed(program, robot, **options):
+    start = time.perf_counter()
+    replay = replay_program(program, robot, **options)
+    return replay, time.perf_counter() - start
+
+
+def baseline(commit: str) -> dict | None:
+    """The baseline commit's replay of the same tasks, from a temporary worktree (None without git)."""
+    top = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as folder:
+        tree = Path(folder) / "baseline"
+        made = subprocess.run(["git", "-C", str(top), "worktree", "add", "--detach", str(tree), commit], capture_output=True, text=True, check=False)
+        if made.returncode:
+            print(f"baseline {commit}: not available ({made.stderr.strip()})")
+            return None
+        try:
+            result = subprocess.run([sys.executable, "-c", _OLD, *TASKS], cwd=tree, capture_output=True, text=True, env={"PYTHONPATH": str(tree), "PATH": ""}, check=False)
+        finally:
+            subprocess.run(["git", "-C", str(top), "worktree", "remove", "--force", str(tree)], capture_output=True, check=False)
+    if result.returncode:
+        print(f"baseline {commit}: failed ({result.stderr.strip().splitlines()[-1]})")
+        return None
+    return json.loads(result.stdout)
+
+
 def main() -> None:
-    for name in ("paper_box", "kr6_box"):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--baseline", default=BASELINE)
+    args = parser.parse_args()
+    old = baseline(args.baseline)
+    for name in TASKS:
         task = load_task(builtin_task_path(name))
-        program = optimize_task(task).program
-        start = time.perf_counter()
-        replay = replay_program(program)
-        seconds = time.perf_counter() - start
-        print(f"{name}: {len(program.points)} points ({program.admissible} admissible), {replay.steps} steps in {seconds:.2f} s "
-              f"-> {replay.steps / seconds:,.0f} steps/s, {sum(p.passed for p in replay.points)} passed")  # fmt: skip
-        lean, full = mujoco_step_cost(task, False), mujoco_step_cost(task, True)
-        print(f"  mj_kinematics + mj_collision per step: {lean * 1e6:.1f} us without tube visuals, {full * 1e6:.1f} us with "
-              f"(ratio {full / lean:.2f}); Python and checks: {seconds / replay.steps * 1e6 - lean * 1e6:.1f} us/step")  # fmt: skip
+        robot = load_robot(task.robot)
+        program = optimize_task(task, robot).program
+        print(f"{name}: {len(program.points)} points ({program.admissible} admissible), robot {robot.name}{' (meshes)' if robot.description else ''}")
+        one, t1 = timed(program, robot, workers=1)
+        two, t2 = timed(program, robot, workers=2)
+        print(f"  validated, 1 process:  {one.steps:,} steps in {t1:.1f} s -> {one.steps / t1:,.0f} steps/s, {sum(p.passed for p in one.points)} passed")
+        print(f"  validated, 2 processes: {t2:.1f} s ({t1 / t2:.2f}x)")
+        bare = build_cell(task, robot, visuals=False, clearance=1e-9)
+        off, t_off = timed(program, robot, cell=bare)
+        print(f"  clearance check off (margins 0): {off.steps / t_off:,.0f} steps/s; the clearance costs {t1 / t_off:.2f}x")
+        if robot.description:
+            prims = build_cell(task, robot, visuals=False, meshes=False)
+            p, t_p = timed(program, robot, cell=prims)
+            print(f"  primitive robot instead of meshes: {p.steps / t_p:,.0f} steps/s; meshes cost {(t1 / one.steps) / (t_p / p.steps):.2f}x per step")
+        cell = build_cell(task, robot, visuals=False)
+        print(f"  mj_kinematics + mj_collision per step: {mujoco_step_cost(cell) * 1e6:.1f} us; the replay spends {t1 / one.steps * 1e6:.1f} us/step")
+        if old and name in old:
+            steps, seconds, passed = old[name]
+            print(f"  baseline {args.baseline}: {steps:,} steps in {seconds:.1f} s ({steps / seconds:,.0f} steps/s), {passed} passed; "
+                  f"now {one.steps / steps:.2f}x the steps, {t1 / seconds:.2f}x the time (1 process)")  # fmt: skip
 
 
 if __name__ == "__main__":

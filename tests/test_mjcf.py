@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 import vjsim
-from vjsim.mjcf import model_path, robot_mjcf
+from vjsim.meshes import convex_parts
+from vjsim.mjcf import model_path, robot_mjcf, robot_spec
+from vjsim.urdf import chain_fk, read_macro
 
 
 @pytest.mark.parametrize("name", vjsim.robot_names())
@@ -43,3 +45,75 @@ def test_model_holds_home_without_warnings_or_contacts(name):
         mujoco.mj_step(model, data)
     assert all(w.number == 0 for w in data.warning)
     assert np.abs(data.qpos - robot.home).max() < 1e-3
+
+
+MESH_ROBOTS = [name for name in vjsim.robot_names() if vjsim.load_robot(name).description]
+
+
+def test_mesh_robots_are_the_kuka_arms_rtb_data_describes():
+    assert MESH_ROBOTS == ["kr10r1100sixx", "kr6r700sixx", "kr6r900sixx"]
+
+
+@pytest.mark.parametrize("name", MESH_ROBOTS)
+def test_urdf_chain_is_the_opw_arm(name):
+    """The URDF's joint origins and axes reproduce the OPW forward kinematics, and its limits are the robot's."""
+    robot = vjsim.load_robot(name)
+    urdf = read_macro(robot.description)
+    q = np.random.default_rng(2).uniform(robot.lower, robot.upper, size=(500, 6))
+    assert np.abs(chain_fk(urdf, q) - robot.fk(q)).max() < 1e-9
+    assert np.allclose([j.lower for j in urdf.joints], robot.lower) and np.allclose([j.upper for j in urdf.joints], robot.upper)
+
+
+@pytest.mark.parametrize("name", MESH_ROBOTS)
+def test_mesh_model_site_equals_fk(name):
+    robot = vjsim.load_robot(name)
+    model = robot_spec(robot).compile()
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
+    joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
+    assert np.array_equal(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1))
+    assert sum(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH) > 14  # a collision mesh (or its parts) and a visual per body
+    for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, size=(300, 6)):
+        data.qpos[model.jnt_qposadr[joints]] = q
+        mujoco.mj_kinematics(model, data)
+        T = robot.fk(q)
+        assert np.abs(data.site_xpos[site] - T[:3, 3]).max() < 1e-9
+        assert np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max() < 1e-9
+
+
+@pytest.mark.parametrize("name", MESH_ROBOTS)
+def test_each_link_mesh_sits_on_its_joint_axes(name):
+    """In its link frame, each link's collision mesh holds the line of the joint that turns it
+    and the origin of the next joint it carries (bounds within 5 mm): meshes of another robot,
+    or in world coordinates, would not."""
+    robot = vjsim.load_robot(name)
+    urdf = read_macro(robot.description)
+    for i, link in enumerate(urdf.links):
+        vertices = np.vstack([v for v, _ in convex_parts(link.collision)]) @ link.T_link_collision[:3, :3].T + link.T_link_collision[:3, 3]
+        lo, hi = vertices.min(axis=0) - 0.005, vertices.max(axis=0) + 0.005
+        # the line of the joint that turns the link (the base: the line of A1, which stands on it)
+        joint = urdf.joints[max(i - 1, 0)]
+        through = joint.T_parent_joint[:3, 3] if i == 0 else np.zeros(3)
+        axis = np.flatnonzero(joint.axis)
+        assert len(axis) == 1, "KUKA axes lie along a frame axis"
+        across = [k for k in range(3) if k != axis[0]]
+        assert np.all(lo[across] <= through[across]) and np.all(hi[across] >= through[across]), (link.name, lo, hi)
+        if 0 < i < 6:
+            origin = urdf.joints[i].T_parent_joint[:3, 3]
+            assert np.all(origin >= lo) and np.all(origin <= hi), (link.name, origin, lo, hi)
+
+
+def test_kr6_upper_arm_clears_its_base_within_its_limits():
+    """The capsule model's upper arm 'hit' the base from A2 ≈ 21°; the mesh model's does not, anywhere in A2's range."""
+    robot = vjsim.load_robot("kr6r700sixx")
+    model = robot_spec(robot).compile()
+    data = mujoco.MjData(model)
+    base, arm = (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("base_link", "link_2"))
+    for a2 in np.linspace(robot.lower[1], robot.upper[1], 200):
+        q = robot.home.copy()
+        q[1] = a2
+        data.qpos[:6] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_collision(model, data)
+        pairs = {frozenset(model.geom_bodyid[c.geom]) for c in data.contact[: data.ncon] if c.dist < 0}
+        assert frozenset((base, arm)) not in pairs, np.degrees(a2)

@@ -235,3 +235,23 @@ def test_clearance_below_the_step_is_refused(clean):
 
     with pytest.raises(InputError, match="scene.clearance"):
         replay_program(clean, KR6, step=2e-3)
+
+
+def test_ranges_of_points_on_two_processes_give_the_same_report(clean):
+    from vjsim.report import report_dict
+
+    one, two = replay_program(clean, KR6, workers=1), replay_program(clean, KR6, workers=2)
+    assert report_dict(clean, one) == report_dict(clean, two) and one.steps > 0
+    tampered = _tampered(clean, 5, admissible=False)  # a gap in the middle of a range
+    assert report_dict(tampered, replay_program(tampered, KR6, workers=1)) == report_dict(tampered, replay_program(tampered, KR6, workers=3))
+
+
+def test_readme_check_table_is_the_registry():
+    from pathlib import Path
+
+    from vjsim.checks import CHECKS, check_table
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    block = readme.split("<!-- checks -->")[1].split("<!-- /checks -->")[0]
+    assert block.strip().splitlines()[2:] == check_table().splitlines()
+    assert len(CHECKS) == 10 and {"collision", "clearance", "joint_limit", "not_admissible", "cell"} <= set(CHECKS)

@@ -88,6 +88,16 @@ BAD = [
     ("config word", VALID.replace("config = 0", 'config = "best"'), "config", '"auto"'),
     ("table as value", VALID.replace("[tool]\n", "tool = 3\n[tool2]\n"), "tool", "expected a table"),
     ("empty name", VALID.replace('name = "t"', 'name = ""'), "name", "non-empty"),
+    ("walls inside the tubes", VALID + "[scene]\nwall_margin = 5.0\n", "scene.wall_margin", "within the clearance"),
+    ("walls above the tubes", VALID + "[scene]\nwall_height = 90.0\n", "scene.wall_height", "higher than the tubes"),
+    ("tubes overlap", VALID.replace("pitch = [20.0, 20.0]", "pitch = [12.5, 20.0]"), "box.pitch", "overlap"),
+    ("grip deeper than the tube", VALID + "[gripper]\ngrip_depth = 90.0\nfinger_length = 100.0\n", "gripper.grip_depth", "deeper than the tube"),
+    ("housing on the tubes", VALID + "[gripper]\ngrip_depth = 25.0\n", "gripper.grip_depth", "housing"),
+    ("gripper longer than the tool", VALID.replace("xyz = [150.0, 0.0, 100.0]", "xyz = [150.0, 0.0, 50.0]"), "tool.xyz", "does not fit"),
+    ("pedestal word", VALID + '[scene]\npedestal = "big"\n', "scene.pedestal", '"none"'),
+    ("pedestal negative", VALID + "[scene]\npedestal = [300.0, -1.0, 300.0]\n", "scene.pedestal[1]", "> 0"),
+    ("gripper unknown key", VALID + "[gripper]\nforce = 3.0\n", "gripper.force", "unknown key"),
+    ("clearance zero", VALID + "[scene]\nclearance = 0.0\n", "scene.clearance", "> 0"),
 ]
 
 
@@ -101,6 +111,31 @@ def test_bad_task_names_file_and_key(label, text, key, phrase):
         assert f": {key}: " in message, message
     assert phrase in message, message
     assert "\n" not in message
+
+
+def test_gripper_pedestal_and_clearance_keys():
+    text = (
+        VALID
+        + """[scene]
+clearance = 2.0
+pedestal = [400.0, 300.0, 500.0]
+[gripper]
+body = [50.0, 30.0, 40.0]
+finger_length = 30.0
+finger_width = 6.0
+finger_thickness = 2.0
+stroke = 3.0
+grip_depth = 10.0
+"""
+    )
+    task = parse_task_text(text, "t.toml")
+    assert task.scene.clearance == pytest.approx(0.002) and task.scene.pedestal == pytest.approx((0.4, 0.3, 0.5))
+    g = task.gripper
+    assert g.body == pytest.approx((0.05, 0.03, 0.04)) and g.stroke == pytest.approx(0.003) and g.grip_depth == pytest.approx(0.01)
+    assert (g.finger_length, g.finger_width, g.finger_thickness) == pytest.approx((0.03, 0.006, 0.002))
+    assert task_from_dict(task.to_dict(), "program.json").to_dict() == task.to_dict()
+    bare = parse_task_text(VALID + '[scene]\npedestal = "none"\n', "t.toml")
+    assert bare.scene.pedestal is None and task_from_dict(bare.to_dict(), "p.json").scene.pedestal is None
 
 
 def test_missing_file_and_directory(tmp_path):

@@ -107,13 +107,14 @@ class MotionRecord:
 
 @dataclass(frozen=True)
 class Check:
-    """A registered check: its report name, one line for the README, and whether it runs per
-    motion (on a :class:`MotionRecord`) or per point (on the point and its cycle)."""
+    """A registered check: its report name, one line for the README, and where it runs: per
+    ``motion`` (on a :class:`MotionRecord`), per ``point`` (on the point and its cycle), or once
+    per replay on the ``cell`` (the program's task and the validated one)."""
 
     name: str
     summary: str
     scope: str
-    run: Callable | None
+    run: Callable
 
 
 CHECKS: dict[str, Check] = {}
@@ -127,6 +128,11 @@ def check(name: str, summary: str, scope: str = "motion"):
         return function
 
     return register
+
+
+def check_table() -> str:
+    """The registry as the README's Markdown table rows (``| name | summary |``)."""
+    return "\n".join(f"| `{c.name}` | {c.summary} |" for c in CHECKS.values())
 
 
 def motion_checks() -> list[Check]:

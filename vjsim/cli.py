@@ -105,6 +105,12 @@ def _step(args: argparse.Namespace) -> float:
     return args.step_mm * 1e-3
 
 
+def _workers(args: argparse.Namespace) -> int | None:
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise InputError(f"expected 1..256 processes, got {args.workers}", key="--workers")
+    return args.workers
+
+
 def _clearance(args: argparse.Namespace, step: float) -> float | None:
     """The --clearance override [m], or None for the task's."""
     if args.clearance is None:
@@ -133,7 +139,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     for path, option in ((report, "--report"), (junit, "--junit")):
         prepare_output_dir(path.parent, option)
     start = time.perf_counter()
-    outcome = run_validate(program, load_robot(program.robot), report, junit, step, cell_task, clearance)
+    outcome = run_validate(program, load_robot(program.robot), report, junit, step, cell_task, clearance, _workers(args))
     _print_validate(outcome, time.perf_counter() - start)
     return EXIT_OK if outcome.replay.passed else EXIT_CHECK_FAILED
 
@@ -209,6 +215,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     step = _step(args)
     clearance = _clearance(args, step)
+    workers = _workers(args)
     task = load_task(args.task)
     backend, skipped = _video_backend(args)  # before the replay imports mujoco
     from .pipeline import run_optimize, run_validate
@@ -220,7 +227,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     optimized = run_optimize(task, robot, out_dir, plots=not args.no_plots)
     _print_optimize(optimized)
     start = time.perf_counter()
-    validated = run_validate(optimized.program, robot, out_dir / "report.json", out_dir / "junit.xml", step, clearance=clearance)
+    validated = run_validate(optimized.program, robot, out_dir / "report.json", out_dir / "junit.xml", step, clearance=clearance, workers=workers)
     _print_validate(validated, time.perf_counter() - start)
     if backend is None:
         print(f"video skipped: {skipped}")
@@ -294,7 +301,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ("admissible, taught alpha", f"{program.admissible_before} of {n}"),
         ("admissible, optimised", f"{program.admissible} of {n} (optimiser {optimized.seconds:.2f} s)"),
         ("MuJoCo validation", f"{summary['passed']} of {n} points passed, {summary['steps']} steps at 1 mm ({t_validate:.1f} s); "
-                              f"the rest are not admissible: {summary['failures']['not_admissible']}"),
+                              f"not admissible: {summary['failures']['not_admissible']}; failed in the replay: "
+                              + (", ".join(f"{check} {count}" for check, count in summary["failures"].items() if count and check != "not_admissible") or "none")),
         ("video", video),
         ("total", f"{time.perf_counter() - start:.1f} s"),
     ]  # fmt: skip
@@ -345,6 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--report", help="report file (default: report.json next to the program)")
     validate.add_argument("--junit", help="JUnit XML file (default: junit.xml next to the program)")
     validate.add_argument("--step-mm", type=float, default=1.0, help="largest travel of any body point between two checked samples, mm (default 1)")
+    validate.add_argument("--workers", type=int, metavar="N", help="processes sharing the replay (default: one per core, for 100+ points each)")
     validate.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's scene.clearance, 1)")
     validate.set_defaults(run=_cmd_validate)
 
@@ -379,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--no-video", action="store_true", help="skip the video")
     run.add_argument("--step-mm", type=float, default=1.0, help="largest travel of any body point between two checked samples, mm (default 1)")
+    run.add_argument("--workers", type=int, metavar="N", help="processes sharing the replay (default: one per core, for 100+ points each)")
     run.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's)")
     _add_video_options(run)
     run.set_defaults(run=_cmd_run)

@@ -94,9 +94,9 @@ def check_cell_task(program: Program, task: Task) -> Task:
 
 
 def run_validate(program: Program, robot: Robot, report_path: Path, junit_path: Path, step: float, task: Task | None = None,
-                 clearance: float | None = None) -> ValidateOutcome:  # fmt: skip
-    """Replay the program in MuJoCo (in its own cell, or ``task``'s) and write the report and JUnit files."""
-    replay = replay_program(program, robot, step, task=task, clearance=clearance)
+                 clearance: float | None = None, workers: int | None = None) -> ValidateOutcome:  # fmt: skip
+    """Replay the program in MuJoCo (in its own cell, or ``task``'s; see :func:`replay_program`) and write the report and JUnit files."""
+    replay = replay_program(program, robot, step, task=task, clearance=clearance, workers=workers)
     report = report_dict(program, replay)
     write_report(report, report_path)
     write_text(junit_path, junit_xml(report))

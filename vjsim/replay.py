@@ -10,7 +10,7 @@ admissible fail as ``not_admissible`` and are not run.
 
 Why the clearance and the step together prove that nothing passes through between samples:
 between two samples every point of a moving body travels at most ``step`` (the bound of
-:meth:`~vjsim.cycle.CyclePlanner.displacement`), so at any instant it is within ``step``/2 of
+:meth:`~vjsim.scene.CellModel.travel`, enforced by :meth:`Replayer.sampled`), so at any instant it is within ``step``/2 of
 where it was at the nearer sample. Two bodies that both keep at least the clearance at every
 sample can therefore meet in between only if the clearance is below ``step``/2 (one body still)
 or ``step`` (both moving, as for the arm's own links). The defaults, clearance = step = 1 mm,
@@ -19,6 +19,9 @@ satisfy both; :func:`replay_program` refuses a clearance below the step.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
@@ -40,10 +43,12 @@ from .errors import InputError
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
 from .robots import Robot
-from .scene import PARK, CellModel, build_cell
+from .scene import PARK, TUBES, CellModel, build_cell
 from .task import Task
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
+CHUNKS_PER_WORKER = 4
+POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
 
 
@@ -78,14 +83,24 @@ class Replayer:
         self.clearance = float(cell.model.geom_margin[cell.tube_geoms[0]]) if len(cell.tube_geoms) else cell.task.scene.clearance
         self.carried = {int(g) for g in cell.carried_geoms}
 
-    def measure(self, t: Trajectory) -> MotionRecord:
+    def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray]:
+        """``t`` resampled until no body point travels more than the step between two samples,
+        and that travel per step ``(n − 1,)`` [m] (:meth:`vjsim.scene.CellModel.travel`)."""
+        for _ in range(MAX_REFINE):
+            travel = self.cell.travel(t.q, t.opening, t.T_tcp, t.holding)
+            parts = np.ceil(travel / self.step * (1 - 1e-9)).astype(int)
+            if parts.max(initial=1) <= 1:
+                break
+            t = t.refined(parts)
+        return t, travel
+
+    def measure(self, t: Trajectory, travel: np.ndarray) -> MotionRecord:
         """Pose every sample of ``t`` in MuJoCo; the TCP and the pairs within the clearance."""
         m, d, cell = self.model, self.data, self.cell
         n = len(t.q)
         arm, fingers, carried = cell.qpos_slices
-        site_pos, site_mat, xpos, xmat = d.site_xpos[cell.tcp_site], d.site_xmat[cell.tcp_site], d.xpos, d.xmat
+        site_pos, site_mat = d.site_xpos[cell.tcp_site], d.site_xmat[cell.tcp_site]
         tcp_pos, tcp_rot = np.empty((n, 3)), np.empty((n, 9))
-        body_pos, body_rot = np.empty((n,) + xpos.shape), np.empty((n,) + xmat.shape)
         proximity = Proximity()
         qpos = d.qpos
         if t.holding:
@@ -101,17 +116,10 @@ class Replayer:
                 qpos[carried] = tube[i]
             kinematics(m, d)
             collision(m, d)
-            tcp_pos[i], tcp_rot[i], body_pos[i], body_rot[i] = site_pos, site_mat, xpos, xmat
+            tcp_pos[i], tcp_rot[i] = site_pos, site_mat
             if d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
                 self._near(d, t, i, proximity)
-        # between two samples a body point at distance r from its origin moves by at most |Δx| + |ΔR·p| ≤ |Δx| + 2 sin(θ/2)·r,
-        # and 2 sin(θ/2) = ‖ΔR‖_F / √2 (carried tube: only while held)
-        body_pos, body_rot = body_pos[:, cell.moving], body_rot[:, cell.moving]
-        chord = np.linalg.norm(np.diff(body_rot, axis=0), axis=-1) / np.sqrt(2.0)
-        moved = np.linalg.norm(np.diff(body_pos, axis=0), axis=-1) + chord * cell.radius
-        if not t.holding:
-            moved[:, cell.moving == cell.carried_body] = 0.0
-        return MotionRecord(t, tcp_pos, tcp_rot.reshape(n, 3, 3), proximity, self.clearance, self.jnt_range, moved.max(axis=-1, initial=0.0), self.robot)
+        return MotionRecord(t, tcp_pos, tcp_rot.reshape(n, 3, 3), proximity, self.clearance, self.jnt_range, travel, self.robot)
 
     def _near(self, d: mujoco.MjData, t: Trajectory, i: int, proximity: Proximity) -> None:
         """Record the contacts of sample ``i`` closer than the clearance."""
@@ -128,18 +136,20 @@ class Replayer:
     def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
         """Measure a trajectory — resampled until no body point moves more than the step between two
         samples — run every motion check and record its summary; returns its last joint values."""
-        record = self.measure(trajectory)
-        for _ in range(MAX_REFINE):
-            parts = np.ceil(record.displacement / self.step * (1 + 1e-9)).astype(int)
-            if parts.max(initial=1) <= 1:
-                break
-            trajectory = trajectory.refined(parts)
-            record = self.measure(trajectory)
+        record = self.measure(*self.sampled(trajectory))
         for entry in motion_checks():
             entry.run(record, report)
-        report.steps += len(trajectory.q)
-        report.motions.append(MotionSummary(trajectory.motion, len(trajectory.q), float(record.displacement.max(initial=0.0))))
+        n = len(record.trajectory.q)
+        report.steps += n
+        report.motions.append(MotionSummary(trajectory.motion, n, float(record.displacement.max(initial=0.0))))
         return trajectory.q[-1]
+
+    def restore_tubes(self) -> None:
+        """Every tube standing again (a cell replays several ranges of points in turn)."""
+        m, cell = self.model, self.cell
+        m.geom_contype[cell.tube_geoms], m.geom_conaffinity[cell.tube_geoms] = TUBES
+        if len(cell.tube_visuals):
+            m.geom_rgba[cell.tube_visuals, 3] = 1.0
 
     def hold(self, point_index: int) -> None:
         """Grip the tube of a grid point: its standing geom is switched off (the carried tube takes its place)."""
@@ -162,13 +172,19 @@ class Replayer:
 
 
 def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: CellModel | None = None, task: Task | None = None,
-                   clearance: float | None = None) -> Replay:  # fmt: skip
+                   clearance: float | None = None, workers: int | None = None) -> Replay:  # fmt: skip
     """Replay every point of ``program`` in MuJoCo; ``step`` [m] bounds every body point's travel between samples.
 
     ``robot`` is the program's (resolved by the caller); ``task`` the cell to validate in (default
     the program's own, whose differences from the program's are reported); ``clearance`` [m]
     overrides the cell task's; ``cell`` an already built cell of that task (default: built here,
-    without visuals). The replay switches off the tubes it takes out, so a cell serves one replay.
+    without visuals; the replay switches tubes off as it takes them out and on again for the next
+    range of points);
+    ``workers`` processes share the admissible points in contiguous ranges (default: one per
+    core, at most one per :data:`POINTS_PER_WORKER` points; one when ``cell`` is given). The
+    split is exact — a range starts with the tubes of the earlier points taken and the arm where
+    the previous point's cycle ends, which does not depend on how it got there — so the report
+    is the same for any number of workers.
     """
     task = task or program.task
     clearance = task.scene.clearance if clearance is None else clearance
@@ -177,19 +193,63 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     if clearance < step:
         raise InputError(f"{clearance * 1e3:g} mm is less than the step ({step * 1e3:g} mm): bodies could pass through each other between samples",
                          source=task.source, key="scene.clearance")  # fmt: skip
-    cell = cell or build_cell(task, robot, visuals=False, clearance=clearance)
-    replayer = Replayer(cell, robot, LiftGeometry.from_task(task), step)
-    q = robot.home.copy()
     reports = [PointReport(point.index) for point in program.points]
     if reports:
         same_drop_off(program.task, task, reports[0])
-    last = None
-    for index, point in enumerate(program.points):
+    admissible = [i for i, point in enumerate(program.points) if point.admissible]
+    for i, point in enumerate(program.points):
         if not point.admissible:
-            CHECKS["not_admissible"].run(point, None, reports[index])
-            continue
-        q = replayer.run_point(index, point, q, reports[index])
-        last = reports[index]
-    if last is not None:
-        replayer.check(replayer.planner.retreat(q), last)
+            CHECKS["not_admissible"].run(point, None, reports[i])
+    if workers is None:
+        workers = 1 if cell is not None else max(1, min(os.cpu_count() or 1, len(admissible) // POINTS_PER_WORKER))
+    workers = max(1, min(workers, len(admissible)))
+    # several ranges per worker, taken as workers free up: the points' cycles differ in length
+    chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), workers if workers == 1 else CHUNKS_PER_WORKER * workers) if chunk.size]
+    cell = cell or build_cell(task, robot, visuals=False, clearance=clearance)
+    jobs = [(program, robot, task, step, clearance, chunk) for chunk in chunks]
+    if workers == 1:
+        results = [_replay_points(*job, cell=cell) for job in jobs]
+    else:
+        # fork where the platform has it: the workers inherit the compiled cell, and a spawned worker
+        # would re-import the caller's main module (breaking scripts without a main guard); forking
+        # before any OpenGL context exists is safe
+        context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_adopt, initargs=(cell,)) as pool:
+            results = list(pool.map(_replay_points, *zip(*jobs)))
+    for chunk, result in zip(chunks, results):
+        for i, report in zip(chunk, result):
+            reports[i].failures += report.failures
+            reports[i].steps, reports[i].motions = report.steps, report.motions
     return Replay(reports, sum(r.steps for r in reports), step, clearance, task.source, cell_differences(program.task, task))
+
+
+_WORKER_CELL: CellModel | None = None
+
+
+def _adopt(cell: CellModel) -> None:
+    """Worker initialiser: the cell every range of this process replays in."""
+    global _WORKER_CELL
+    _WORKER_CELL = cell
+
+
+def _replay_points(program: Program, robot: Robot, task: Task, step: float, clearance: float, chunk: list[int],
+                   cell: CellModel | None = None) -> list[PointReport]:  # fmt: skip
+    """Replay the admissible points ``chunk`` (contiguous in the program's admissible points) of
+    ``program`` in ``cell`` (default: the worker's); the retreat home follows the program's last
+    admissible point."""
+    cell = cell or _WORKER_CELL
+    replayer = Replayer(cell, robot, LiftGeometry.from_task(task), step)
+    earlier = [i for i in range(chunk[0]) if program.points[i].admissible]
+    replayer.restore_tubes()
+    for i in earlier:  # taken already
+        replayer.hold(i)
+    q = robot.home.copy()
+    if earlier:  # where the previous point's cycle ends
+        q = replayer.planner.plan_point(earlier[-1], program.points[earlier[-1]], q).motions[-1].q[-1]
+    reports = []
+    for i in chunk:
+        reports.append(PointReport(program.points[i].index))
+        q = replayer.run_point(i, program.points[i], q, reports[-1])
+    if chunk[-1] == max(i for i, p in enumerate(program.points) if p.admissible):
+        replayer.check(replayer.planner.retreat(q), reports[-1])
+    return reports

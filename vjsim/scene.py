@@ -59,10 +59,9 @@ class CellModel:
     (position, then quaternion w, x, y, z), ``carried_body`` its body and ``carried_geoms`` its collider; ``reach`` ``(6,)``
     [m]: for each joint, the largest distance from its axis' anchor of any point it carries
     (links, gripper, held tube), so that a joint step Δq moves no point more than Σ|Δq_j|·reach_j;
-    ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``moving``
-    ``(M,)`` the bodies that move (not welded to the world) and ``radius`` ``(M,)`` [m] the
-    farthest collider point of each from its origin, so that a body turned by θ and moved by Δx
-    moves none of its points more than |Δx| + θ·radius.
+    ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``chain`` the
+    arm's and gripper's moving bodies, parents first, and ``tube_radius`` [m] the held tube's
+    farthest point from its centre (for :meth:`travel`).
     """
 
     model: mujoco.MjModel
@@ -79,8 +78,42 @@ class CellModel:
     carried_geoms: np.ndarray
     reach: np.ndarray
     floor_geom: int
-    moving: np.ndarray
-    radius: np.ndarray
+    chain: tuple[ChainBody, ...]
+    tube_radius: float
+
+    def body_poses(self, q: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World poses of the arm's and gripper's moving bodies (:attr:`chain`'s order) for joint
+        values ``q`` ``(n, 6)`` [rad] and finger openings ``(n,)`` [m], as MuJoCo's kinematics gives
+        them: positions ``(n, B, 3)`` and rotations ``(n, B, 3, 3)``."""
+        n = len(q)
+        values = np.concatenate([np.asarray(q, dtype=float), np.repeat(np.asarray(opening, dtype=float)[:, None], 2, axis=1)], axis=1)
+        pos, rot = [], []
+        for link in self.chain:
+            p0, R0 = (pos[link.parent], rot[link.parent]) if link.parent >= 0 else (link.p0, link.R0)
+            p = p0 + R0 @ link.pos
+            R = R0 @ link.rot
+            if link.kind == "hinge":
+                R = R @ _axis_rotation(link.axis, values[:, link.value])
+            elif link.kind == "slide":
+                p = p + (R @ link.axis) * values[:, link.value, None]
+            pos.append(np.broadcast_to(p, (n, 3)))
+            rot.append(np.broadcast_to(R, (n, 3, 3)))
+        return np.stack(pos, axis=1), np.stack(rot, axis=1)
+
+    def travel(self, q: np.ndarray, opening: np.ndarray, T_tcp: np.ndarray, holding: bool) -> np.ndarray:
+        """The largest travel [m] ``(n − 1,)`` of any collider point of the moving bodies (the held
+        tube too, while held) between consecutive samples: a body point at distance r from its
+        origin moves by at most |Δx| + ‖ΔR·p‖ ≤ |Δx| + 2 sin(θ/2)·r, and 2 sin(θ/2) = ‖ΔR‖_F / √2."""
+        pos, rot = self.body_poses(q, opening)
+        radius = np.array([link.radius for link in self.chain])
+        if holding:
+            tube_pos = T_tcp[:, :3, 3] + 0.5 * self.task.scene.tube_height * T_tcp[:, :3, 2]  # as tube_poses, axis along the tool z
+            pos = np.concatenate([pos, tube_pos[:, None]], axis=1)
+            rot = np.concatenate([rot, T_tcp[:, None, :3, :3]], axis=1)
+            radius = np.append(radius, self.tube_radius)
+        chord = np.linalg.norm(np.diff(rot, axis=0), axis=(-2, -1)) / np.sqrt(2.0)
+        moved = np.linalg.norm(np.diff(pos, axis=0), axis=-1) + chord * radius
+        return moved.max(axis=-1, initial=0.0)
 
     @property
     def qpos_slices(self) -> tuple[slice, slice, slice]:
@@ -103,6 +136,18 @@ class CellModel:
         at the TCP (its axis along the tool z axis) for TCP poses ``(..., 4, 4)``."""
         half = 0.5 * self.task.scene.tube_height
         return T_base_tcp[..., :3, 3] + half * T_base_tcp[..., :3, 2], _quat(T_base_tcp[..., :3, :3])
+
+
+def _matrix(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``(3, 3)`` of a quaternion (w, x, y, z)."""
+    return Rotation.from_quat(np.roll(np.asarray(quat, dtype=float), -1)).as_matrix()
+
+
+def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotations ``(n, 3, 3)`` by ``angle`` ``(n,)`` [rad] about the unit ``axis`` ``(3,)`` (Rodrigues)."""
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -287,7 +332,6 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     joints = np.array([joint_id(f"joint_{j}") for j in range(1, 7)])
     tcp = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
     sc = task.scene
-    moving = np.flatnonzero(model.body_weldid != 0)
     return CellModel(
         model=model,
         robot=robot,
@@ -303,9 +347,46 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         carried_geoms=np.flatnonzero((model.geom_bodyid == carried_body) & (model.geom_contype > 0)),
         reach=_reach(model, joints, float(np.hypot(sc.tube_height, sc.tube_radius)), tcp),
         floor_geom=geom_id("box_floor"),
-        moving=moving,
-        radius=np.array([_radius(model, b) for b in moving]),
+        chain=_chain(model, carried_body),
+        tube_radius=float(np.hypot(sc.tube_height / 2, sc.tube_radius)),
     )
+
+
+@dataclass(frozen=True)
+class ChainBody:
+    """A moving body for :meth:`CellModel.body_poses`: its parent (index into the chain, −1: a body
+    welded to the world at ``p0``, ``R0``), its offset ``pos`` ``(3,)`` and ``rot`` ``(3, 3)`` in the
+    parent, its joint (``kind`` hinge, slide or fixed; ``axis`` ``(3,)``; ``value`` the column of
+    the joint value: 0..5 the arm, 6, 7 the fingers), and ``radius`` [m]: its farthest collider
+    point from its origin."""
+
+    parent: int
+    p0: np.ndarray
+    R0: np.ndarray
+    pos: np.ndarray
+    rot: np.ndarray
+    kind: str
+    axis: np.ndarray
+    value: int
+    radius: float
+
+
+def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # the poses of the bodies welded to the world
+    moving = [int(b) for b in np.flatnonzero(model.body_weldid != 0) if b != carried_body]
+    columns = {f"joint_{j + 1}": j for j in range(6)} | {"finger_left": 6, "finger_right": 7}
+    chain = []
+    for b in moving:
+        parent = int(model.body_parentid[b])
+        kind, axis, value = "fixed", np.zeros(3), 0
+        if model.body_jntnum[b]:
+            j = int(model.body_jntadr[b])
+            kind = "hinge" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "slide"
+            axis, value = model.jnt_axis[j].copy(), columns[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)]
+        chain.append(ChainBody(moving.index(parent) if parent in moving else -1, data.xpos[parent].copy(), data.xmat[parent].reshape(3, 3).copy(),
+                               model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _radius(model, b)))  # fmt: skip
+    return tuple(chain)
 
 
 def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
