@@ -124,14 +124,14 @@ class Replayer:
     def _near(self, d: mujoco.MjData, t: Trajectory, i: int, proximity: Proximity) -> None:
         """Record the contacts of sample ``i`` closer than the clearance."""
         cell = self.cell
+        contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
+        dist, geoms = contacts.dist[: d.ncon], contacts.geom[: d.ncon]
         seated = t.seat is not None and t.seat[i] <= self.clearance * (1 + 1e-6)
-        for c in d.contact[: d.ncon]:
-            if c.dist >= self.clearance:
-                continue
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
+        for k in np.flatnonzero(dist < self.clearance):
+            g1, g2 = int(geoms[k, 0]), int(geoms[k, 1])
             if seated and {g1, g2} & self.carried and cell.floor_geom in (g1, g2):
                 continue  # the gripped tube still standing on (or just above) the floor it stood on
-            proximity.add((cell.body_name(g1), cell.body_name(g2)), i, float(c.dist))
+            proximity.add((cell.body_name(g1), cell.body_name(g2)), i, float(dist[k]))
 
     def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
         """Measure a trajectory — resampled until no body point moves more than the step between two

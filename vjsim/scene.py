@@ -87,18 +87,17 @@ class CellModel:
         them: positions ``(n, B, 3)`` and rotations ``(n, B, 3, 3)``."""
         n = len(q)
         values = np.concatenate([np.asarray(q, dtype=float), np.repeat(np.asarray(opening, dtype=float)[:, None], 2, axis=1)], axis=1)
-        pos, rot = [], []
-        for link in self.chain:
-            p0, R0 = (pos[link.parent], rot[link.parent]) if link.parent >= 0 else (link.p0, link.R0)
-            p = p0 + R0 @ link.pos
-            R = R0 @ link.rot
+        pos, rot = np.empty((n, len(self.chain), 3)), np.empty((n, len(self.chain), 3, 3))
+        for k, link in enumerate(self.chain):
+            p0, R0 = (pos[:, link.parent], rot[:, link.parent]) if link.parent >= 0 else (link.p0, link.R0)
+            np.add(p0, R0 @ link.pos, out=pos[:, k])
             if link.kind == "hinge":
-                R = R @ _axis_rotation(link.axis, values[:, link.value])
-            elif link.kind == "slide":
-                p = p + (R @ link.axis) * values[:, link.value, None]
-            pos.append(np.broadcast_to(p, (n, 3)))
-            rot.append(np.broadcast_to(R, (n, 3, 3)))
-        return np.stack(pos, axis=1), np.stack(rot, axis=1)
+                np.matmul(R0 @ link.rot, _axis_rotation(link.axis, values[:, link.value]), out=rot[:, k])
+            else:
+                rot[:, k] = R0 @ link.rot
+                if link.kind == "slide":
+                    pos[:, k] += (rot[:, k] @ link.axis) * values[:, link.value, None]
+        return pos, rot
 
     def travel(self, q: np.ndarray, opening: np.ndarray, T_tcp: np.ndarray, holding: bool) -> np.ndarray:
         """The largest travel [m] ``(n − 1,)`` of any collider point of the moving bodies (the held
@@ -146,8 +145,7 @@ def _matrix(quat: np.ndarray) -> np.ndarray:
 def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotations ``(n, 3, 3)`` by ``angle`` ``(n,)`` [rad] about the unit ``axis`` ``(3,)`` (Rodrigues)."""
     K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    return np.eye(3) + np.multiply.outer(np.sin(angle), K) + np.multiply.outer(1.0 - np.cos(angle), K @ K)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
