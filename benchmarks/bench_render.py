@@ -23,21 +23,23 @@ def measure(timelapse: bool, frames: int = 120) -> None:
 
     from vjsim.pipeline import optimize_task
     from vjsim.render import Film, RenderOptions, render_video
+    from vjsim.robots import load_robot
     from vjsim.scene import build_cell
     from vjsim.task import builtin_task_path, load_task
 
     task = load_task(builtin_task_path("paper_box"))
-    program = optimize_task(task).program
+    robot = load_robot(task.robot)
+    program = optimize_task(task, robot).program
     statuses = ["passed" if p.admissible else "not_admissible" for p in program.points]
     q = np.linspace(program.points[0].q[0], program.points[-1].q[-1], frames)
     results = {}
-    film = Film(build_cell(task, visuals=True), statuses, RenderOptions(quiet=True))
+    film = Film(build_cell(task, robot, visuals=True), statuses, RenderOptions(quiet=True))
     start = time.perf_counter()
     for qi in q:
         film.frame(qi, None, [("benchmark", (255, 255, 255))])
     results["vjsim settings"] = frames / (time.perf_counter() - start)
     # baseline: the same cell, camera and frames with MuJoCo's default render settings
-    cell = build_cell(task, visuals=True)
+    cell = build_cell(task, robot, visuals=True)
     cell.model.vis.global_.offwidth, cell.model.vis.global_.offheight = 640, 480
     renderer, data = mujoco.Renderer(cell.model, 480, 640), mujoco.MjData(cell.model)
     start = time.perf_counter()
@@ -55,7 +57,7 @@ def measure(timelapse: bool, frames: int = 120) -> None:
     print(f"{backend}: {tuned:.1f} frames/s with vjsim's settings, {naive:.1f} frames/s with MuJoCo's defaults (x{tuned / naive:.1f})")
     if timelapse:
         out = Path(f"/tmp/vjsim-bench-{backend}.mp4")
-        stats = render_video(program, statuses, out, RenderOptions(quiet=True))
+        stats = render_video(program, robot, statuses, out, RenderOptions(quiet=True))
         print(f"{backend}: whole-box time-lapse, {stats.frames} frames in {stats.seconds:.1f} s ({stats.fps:.1f} frames/s incl. encoding)")
         out.unlink()
 
