@@ -47,6 +47,9 @@ CORRUPTIONS = [
     ("config out of range", lambda d: d["points"][0].update(config=9), "points[0].config"),
     ("index out of order", lambda d: d["points"][0].update(index=[3, 3]), "points[0].index"),
     ("not an object", lambda d: "[1, 2]", "JSON object"),
+    ("TCP not the task's tool", lambda d: d["T_flange_tcp"][0].__setitem__(3, d["T_flange_tcp"][0][3] + 0.01), "T_flange_tcp"),
+    ("tool not the TCP", lambda d: d["task"]["tool"].update(xyz=[0.15, 0.0, 0.12]), "T_flange_tcp"),
+    ("gripper unknown key", lambda d: d["task"]["gripper"].update(force=1.0), "task.gripper.force"),
 ]
 
 
