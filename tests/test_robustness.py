@@ -125,13 +125,75 @@ def test_missing_files_directories_and_unwritable_outputs(tmp_path, capsys, prog
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "cell.toml"]
 
 
-def test_usage_errors_exit_2(capsys):
-    with pytest.raises(SystemExit) as caught:
-        main(["optimize"])
-    assert caught.value.code == 2
-    with pytest.raises(SystemExit) as caught:
-        main(["frobnicate"])
-    assert caught.value.code == 2
+def test_usage_errors_are_one_line_exit_2(capsys):
+    for argv, phrase in ((["optimize"], "--out"), (["frobnicate"], "frobnicate"), (["validate", "p.json", "--step-mm", "x"], "--step-mm")):
+        with pytest.raises(SystemExit) as caught:
+            main(argv)
+        assert caught.value.code == 2
+        line = _one_line(capsys.readouterr().err)
+        assert phrase in line and "--help" in line, line
+
+
+def test_outputs_that_are_inputs_or_each_other_are_refused(tmp_path, capsys, program_file):
+    before = program_file.read_bytes()
+    for argv, key in (
+        (["--report", program_file], "--report"),
+        (["--report", tmp_path / "same.json", "--junit", tmp_path / "same.json"], "--junit"),
+    ):
+        code, err = _run(capsys, "validate", program_file, *argv)
+        line = _one_line(err)
+        assert code == 2 and key in line and "same file" in line, line
+    assert program_file.read_bytes() == before and list(tmp_path.iterdir()) == []
+
+
+def test_a_set_of_outputs_appears_whole_or_not_at_all(tmp_path):
+    from vjsim.files import write_set
+
+    old = tmp_path / "a.src"
+    old.write_text("previous program")
+
+    def broken(path):
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        write_set({old: lambda path: path.write_text("new program"), tmp_path / "a.dat": broken})
+    assert old.read_text() == "previous program" and sorted(p.name for p in tmp_path.iterdir()) == ["a.src"]
+    assert write_set({old: lambda path: path.write_text("new"), tmp_path / "a.dat": lambda path: path.write_text("data")}) == [old, tmp_path / "a.dat"]
+    assert old.read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["a.dat", "a.src"]
+
+
+def test_temporary_files_of_killed_runs_are_cleaned_up(tmp_path, capsys):
+    task = tmp_path / "cell.toml"
+    task.write_text(GOOD)
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = out / f".program.vjsim-{dead.pid}-abcd.json"  # a run killed with SIGKILL left it
+    live = out / f".program.vjsim-{os.getpid()}-efgh.json"  # a run still going (this one) owns it
+    stale.write_text("{")
+    live.write_text("{")
+    assert main(["optimize", str(task), "--out", str(out), "--no-plots"]) == 0
+    assert not stale.exists() and live.exists()
+
+
+def test_sigterm_is_handled_like_ctrl_c(tmp_path, program_file):
+    """What CI time-outs send: exit 143, one line, and no output or temporary file left."""
+    out = tmp_path / "validated"
+    out.mkdir()
+    from vjsim.task import builtin_task_path
+
+    assert main(["optimize", str(builtin_task_path("paper_box")), "--out", str(tmp_path), "--no-plots"]) == 0  # ~15 s to validate, on worker processes
+    process = subprocess.Popen(
+        [sys.executable, "-m", "vjsim", "validate", str(tmp_path / "program.json"), "--report", str(out / "report.json"), "--junit", str(out / "junit.xml")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(5.0)  # past the imports, into the replay
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 143, err
+    assert err.strip().splitlines() == ["vjsim validate: terminated"]
+    assert list(out.iterdir()) == []
 
 
 def test_interrupted_render_leaves_no_file(tmp_path, program_file, egl):

@@ -7,13 +7,15 @@ Exit codes: 0 done and every check passed · 1 done, but some check failed · 2 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .errors import EXIT_CHECK_FAILED, EXIT_OK, InputError, VjsimError
+from .errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_OK, InputError, VjsimError
 
 ROUND_TRIP_TOLERANCE = 1e-9  # m and rad
 
@@ -24,8 +26,6 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     names = args.names or robot_names()
     robots = [load_robot(name) for name in names]
     if args.write_mjcf:
-        from pathlib import Path
-
         from .files import prepare_output_dir, write_text
         from .mjcf import robot_mjcf
 
@@ -105,6 +105,16 @@ def _step(args: argparse.Namespace) -> float:
     return args.step_mm * 1e-3
 
 
+def _distinct(paths: dict[str, Path]) -> None:
+    """InputError unless the inputs and outputs named by these options are different files."""
+    seen: dict[Path, str] = {}
+    for option, path in paths.items():
+        resolved = path.resolve()
+        if resolved in seen:
+            raise InputError(f"is the same file as {seen[resolved]}", source=str(path), key=option)
+        seen[resolved] = option
+
+
 def _workers(args: argparse.Namespace) -> int | None:
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise InputError(f"expected 1..256 processes, got {args.workers}", key="--workers")
@@ -121,7 +131,6 @@ def _clearance(args: argparse.Namespace, step: float) -> float | None:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from .files import prepare_output_dir
     from .pipeline import check_cell_task, run_validate
@@ -136,6 +145,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     folder = Path(args.program).parent
     report = Path(args.report) if args.report else folder / "report.json"
     junit = Path(args.junit) if args.junit else folder / "junit.xml"
+    _distinct({"PROGRAM": Path(args.program), "--report": report, "--junit": junit})
     for path, option in ((report, "--report"), (junit, "--junit")):
         prepare_output_dir(path.parent, option)
     start = time.perf_counter()
@@ -176,7 +186,6 @@ def _print_render(stats, backend: str, out) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from .gl import select_backend
 
@@ -259,7 +268,6 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The paper's setup through every stage, with a summary table; exit 0 when every stage ran."""
-    from pathlib import Path
 
     from .files import prepare_output_dir
     from .task import builtin_task_path, load_task
@@ -330,7 +338,7 @@ def _add_video_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command."""
-    parser = argparse.ArgumentParser(prog="vjsim", description="Virtual-joint optimisation of grid pick-and-place programs, proven in MuJoCo. Exit codes: 0 passed, 1 a check failed, 2 bad input, 3 no OpenGL.")
+    parser = _Parser(prog="vjsim", description="Virtual-joint optimisation of grid pick-and-place programs, proven in MuJoCo. Exit codes: 0 passed, 1 a check failed, 2 bad input, 3 no OpenGL.")
     parser.add_argument("--version", action="version", version=f"vjsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -395,17 +403,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line (exit 2), like every other bad input."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what CI time-outs send), handled like Ctrl-C: every output file cleans up."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``vjsim`` console script; returns the exit code."""
+    """Entry point of the ``vjsim`` console script; returns the exit code (SIGINT 130, SIGTERM 143)."""
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.run(args)
     except VjsimError as error:
         print(f"vjsim {args.command}: error: {error}", file=sys.stderr)
         return error.exit_code
+    except Terminated:
+        print(f"vjsim {args.command}: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"vjsim {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return 128 + signal.SIGINT
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

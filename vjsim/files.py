@@ -1,17 +1,25 @@
 """Atomic output files: write to a temporary file beside the target, then rename.
 
-An interrupted or failed write never leaves a half-written file under the final name.
+An interrupted or failed write never leaves a half-written file under the final name, and files
+that belong together (:func:`write_set`) appear together or not at all: all are written to
+temporary names first and renamed only when every one succeeded. Temporary names carry the
+writing process's id (``.NAME.vjsim-PID-XXXX.SUFFIX``), so that :func:`prepare_output_dir` can
+remove those of runs that were killed before they could clean up.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .errors import InputError
+
+_TAG = "vjsim-"
+_STALE = re.compile(r"^\..+\.vjsim-(\d+)-")
 
 
 def _umask() -> int:
@@ -26,17 +34,53 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     The temporary name keeps the suffix, so writers that infer the format from it still work.
     """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    with _temporary(Path(path)) as tmp:
+        yield tmp
+        os.replace(tmp, path)
+
+
+def write_set(writers: dict[Path, Callable[[Path], None]]) -> list[Path]:
+    """Write a set of files that belong together: each writer fills the temporary path it is
+    given; only when all succeeded are they renamed to their targets (dict order). On any error
+    or interrupt no target is touched and every temporary file is removed. Returns the targets."""
+    with contextlib.ExitStack() as stack:
+        temporary = {target: stack.enter_context(_temporary(Path(target))) for target in writers}
+        for target, write in writers.items():
+            write(temporary[target])
+        for target, tmp in temporary.items():
+            os.replace(tmp, target)
+    return list(writers)
+
+
+@contextlib.contextmanager
+def _temporary(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path``, removed on exit unless it was renamed away."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.{_TAG}{os.getpid()}-", suffix=path.suffix)
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
     try:
         yield tmp_path
-        os.replace(tmp_path, path)
-    except BaseException:
+    finally:
         tmp_path.unlink(missing_ok=True)
-        raise
+
+
+def remove_stale(folder: Path) -> None:
+    """Delete the temporary files that vjsim runs now dead left in ``folder``."""
+    for path in folder.glob(f".*.{_TAG}*"):
+        match = _STALE.match(path.name)
+        if match and not _alive(int(match.group(1))):
+            path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def write_text(path: str | Path, text: str) -> None:
@@ -56,4 +100,5 @@ def prepare_output_dir(path: str | Path, option: str = "--out") -> Path:
         raise InputError(f"cannot create directory: {error.strerror}", source=str(path), key=option) from None
     if not os.access(path, os.W_OK | os.X_OK):
         raise InputError("directory is not writable", source=str(path), key=option)
+    remove_stale(path)
     return path

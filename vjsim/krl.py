@@ -22,7 +22,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError
-from .files import write_text
+from .files import write_set
 from .geometry import inverse, matrix_to_abc, wrap_angle
 from .lift import ORIENTATION_SPEED
 from .program import Program
@@ -142,7 +142,6 @@ def export_krl(program: Program, folder: Path, options: KrlOptions) -> list[Path
         src += [f"{out} = FALSE", f"WAIT SEC {GRIP_WAIT:g}"]
     src += ["PTP HOME_AX", "END", ""]
     dat += ["ENDDAT", ""]
-    paths = [folder / f"{name}.src", folder / f"{name}.dat"]
-    for path, lines in zip(paths, (src, dat)):
-        write_text(path, "\r\n".join("\n".join(lines).split("\n")))
-    return paths
+    texts = {folder / f"{name}.src": src, folder / f"{name}.dat": dat}
+    # one set: a .src never stands beside another program's .dat (the same position names, old values)
+    return write_set({path: lambda tmp, lines=lines: tmp.write_bytes("\r\n".join("\n".join(lines).split("\n")).encode("utf-8")) for path, lines in texts.items()})

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .files import write_text
+from .files import write_set
 from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
-from .program import Program, build_program, write_program
+from .program import Program, build_program, program_json
 from .replay import Replay, replay_program
 from .report import SCHEMA as REPORT_SCHEMA
 from .report import junit_xml, point_statuses, report_dict, write_report
@@ -49,20 +49,21 @@ def run_optimize(task: Task, robot: Robot, out_dir: Path, plots: bool = True) ->
     """Optimise and write ``out_dir/program.json`` and, unless ``plots`` is False, the four PNGs."""
     outcome = optimize_task(task, robot)
     program = outcome.program
-    path = out_dir / "program.json"
-    write_program(program, path)
-    outcome.files.append(path)
-    if plots:
+    text = program_json(program)
+    writers = {out_dir / "program.json": lambda path: path.write_text(text, encoding="utf-8")}
+    if plots:  # one set with the program: an interrupted run never leaves a new program beside old plots
         from . import plots as figures
 
         before = outcome.before.result
         after_slack = np.array([p.slack for p in program.points])
         after_ok = np.array([p.admissible for p in program.points])
-        figures.plot_workspace_map(robot, task, out_dir / PLOT_FILES[0])
-        figures.plot_reachability(task, before.slack, before.admissible, out_dir / PLOT_FILES[1], f"taught α = {np.degrees(task.lift_alpha):g}°")
-        figures.plot_reachability(task, after_slack, after_ok, out_dir / PLOT_FILES[2], "optimised α0, α1")
-        figures.plot_orientation_field(program, out_dir / PLOT_FILES[3])
-        outcome.files += [out_dir / name for name in PLOT_FILES]
+        writers |= {
+            out_dir / PLOT_FILES[0]: lambda path: figures.plot_workspace_map(robot, task, path),
+            out_dir / PLOT_FILES[1]: lambda path: figures.plot_reachability(task, before.slack, before.admissible, path, f"taught α = {np.degrees(task.lift_alpha):g}°"),
+            out_dir / PLOT_FILES[2]: lambda path: figures.plot_reachability(task, after_slack, after_ok, path, "optimised α0, α1"),
+            out_dir / PLOT_FILES[3]: lambda path: figures.plot_orientation_field(program, path),
+        }
+    outcome.files += write_set(writers)
     return outcome
 
 
@@ -98,9 +99,8 @@ def run_validate(program: Program, robot: Robot, report_path: Path, junit_path: 
     """Replay the program in MuJoCo (in its own cell, or ``task``'s; see :func:`replay_program`) and write the report and JUnit files."""
     replay = replay_program(program, robot, step, task=task, clearance=clearance, workers=workers)
     report = report_dict(program, replay)
-    write_report(report, report_path)
-    write_text(junit_path, junit_xml(report))
-    return ValidateOutcome(replay, report, [report_path, junit_path])
+    files = write_set({report_path: lambda path: write_report(report, path), junit_path: lambda path: path.write_text(junit_xml(report), encoding="utf-8")})
+    return ValidateOutcome(replay, report, files)
 
 
 def load_statuses(program: Program, robot: Robot, report_path: Path) -> tuple[list[str], str | None]:

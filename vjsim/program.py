@@ -138,9 +138,14 @@ def program_to_dict(program: Program) -> dict[str, Any]:
     }
 
 
+def program_json(program: Program) -> str:
+    """The text of program.json: deterministic for the same program."""
+    return json.dumps(program_to_dict(program), indent=1, allow_nan=False) + "\n"
+
+
 def write_program(program: Program, path: str | Path) -> None:
-    """Write program.json atomically; deterministic bytes for the same program."""
-    write_text(path, json.dumps(program_to_dict(program), indent=1, allow_nan=False) + "\n")
+    """Write program.json atomically."""
+    write_text(path, program_json(program))
 
 
 # -- reading ----------------------------------------------------------------------------------

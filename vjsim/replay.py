@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -214,8 +215,15 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         # would re-import the caller's main module (breaking scripts without a main guard); forking
         # before any OpenGL context exists is safe
         context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_adopt, initargs=(cell,)) as pool:
+        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_adopt, initargs=(cell,))
+        try:
             results = list(pool.map(_replay_points, *zip(*jobs)))
+        except BaseException:  # interrupted or terminated: stop the workers now, not after their ranges
+            for child in multiprocessing.active_children():
+                child.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     for chunk, result in zip(chunks, results):
         for i, report in zip(chunk, result):
             reports[i].failures += report.failures
@@ -227,9 +235,12 @@ _WORKER_CELL: CellModel | None = None
 
 
 def _adopt(cell: CellModel) -> None:
-    """Worker initialiser: the cell every range of this process replays in."""
+    """Worker initialiser: the cell every range of this process replays in; signals are the
+    parent's to handle (it terminates the workers)."""
     global _WORKER_CELL
     _WORKER_CELL = cell
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _replay_points(program: Program, robot: Robot, task: Task, step: float, clearance: float, chunk: list[int],
