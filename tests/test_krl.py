@@ -62,7 +62,7 @@ def program():
 
 @pytest.mark.parametrize("base", ["robot", "box"])
 def test_positions_reproduce_the_program(tmp_path, program, base):
-    src_path, dat_path = export_krl(program, tmp_path, KrlOptions(name=program.task.name, base=base, velocity=30, grip_output=7))
+    src_path, dat_path = export_krl(program, load_robot(program.robot), tmp_path, KrlOptions(name=program.task.name, base=base, velocity=30, grip_output=7))
     assert (src_path.name, dat_path.name) == ("krl_cell.src", "krl_cell.dat")
     src, dat = src_path.read_bytes(), dat_path.read_bytes()
     for raw in (src, dat):
@@ -138,7 +138,7 @@ def test_non_kuka_robot_exports_without_status(tmp_path):
     task = parse_task_text(TASK.replace('"kr6r700sixx"', '"irb2400"').replace("300.0, -60.0, 0.0", "900.0, -60.0, 300.0"), "abb.toml")
     program = optimize_task(task, load_robot(task.robot)).program
     assert program.admissible > 0
-    src, dat = export_krl(program, tmp_path, KrlOptions(name="abb cell"))
+    src, dat = export_krl(program, load_robot(program.robot), tmp_path, KrlOptions(name="abb cell"))
     text = dat.read_text()
     assert "is not a KUKA robot" in text and ", S " not in text
     assert "E6AXIS G0_0_TOP_AX" in text or not program.points[0].admissible

@@ -32,6 +32,11 @@ TASKS = {
     "obstacle size": (GOOD + "[[scene.obstacle]]\nxyz = [0.0, 0.0, 0.0]\nsize = [1.0, 1.0, -1.0]\n", "scene.obstacle[0].size[2]"),
     "place without xyz": (GOOD + "[place]\nabc = [0.0, 0.0, 0.0]\n", "place.xyz"),
     "scene speed zero": (GOOD + "[scene]\nspeed = 0.0\n", "scene.speed"),
+    "huge length": (GOOD.replace("[150.0, 0.0, 100.0]", "[1e300, 0.0, 100.0]"), "tool.xyz"),
+    "huge angle": (GOOD.replace("[lift]", "[lift]\nalpha = 1e300"), "lift.alpha"),
+    "speed too low for KRL": (GOOD + "[scene]\nspeed = 0.01\n", "scene.speed"),
+    "control characters in the name": (GOOD.replace('name = "robust"', 'name = "a\\u0007b"'), "name"),
+    "nested too deeply": ("a = " + "[" * 3000 + "]" * 3000 + "\n" + GOOD, "nested too deeply"),
 }
 
 
@@ -85,6 +90,8 @@ PROGRAMS = {
     "string in q": (lambda d: d["points"][1]["q"][2].__setitem__(3, "x"), "points[1].q"),
     "unknown robot": (lambda d: (d.update(robot="kr1000"), d["task"].update(robot="kr1000")) and None, "task.robot"),  # noqa: SIM223
     "empty": (lambda d: "", "not valid JSON"),
+    "float grid index": (lambda d: d["points"][1].update(index=[0.0, 1.0]), "points[1].index"),
+    "nested too deeply": (lambda d: "[" * 100000 + "]" * 100000, "nested too deeply"),
 }
 
 
@@ -144,6 +151,69 @@ def test_outputs_that_are_inputs_or_each_other_are_refused(tmp_path, capsys, pro
         line = _one_line(err)
         assert code == 2 and key in line and "same file" in line, line
     assert program_file.read_bytes() == before and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("field", ["q", "poses"])
+def test_export_refuses_what_a_controller_must_not_get(tmp_path, capsys, program_file, field):
+    def edit(d):
+        point = next(p for p in d["points"] if p["admissible"])
+        if field == "q":
+            point["q"][3][1] = 3.5  # A2 at 200.5 deg: beyond the paper robot's +180
+        else:
+            point["poses"][2][0][3] += 0.002
+
+    path = _edit(program_file, tmp_path, edit)
+    code, err = _run(capsys, "export", path, "--krl", tmp_path / "krl")
+    line = _one_line(err)
+    assert code == 2 and f".{field}" in line and str(path) in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["program.json"]
+
+
+def test_commands_that_draw_nothing_ignore_a_broken_mujoco_gl(tmp_path, program_file):
+    env = dict(os.environ, MUJOCO_GL="nonsense")
+    validate = subprocess.run([sys.executable, "-m", "vjsim", "validate", str(program_file), "--report", str(tmp_path / "r.json"), "--junit", str(tmp_path / "j.xml")],
+                              capture_output=True, text=True, env=env, check=False)  # fmt: skip
+    assert validate.returncode in (0, 1) and "Traceback" not in validate.stderr, validate.stderr
+    task = tmp_path / "cell.toml"
+    task.write_text(GOOD)
+    run = subprocess.run([sys.executable, "-m", "vjsim", "run", str(task), "--out", str(tmp_path / "run"), "--no-plots"], capture_output=True, text=True, env=env, check=False)
+    assert run.returncode in (0, 1) and "video skipped" in run.stdout and "MUJOCO_GL=nonsense" in run.stdout, run.stdout + run.stderr
+    assert (tmp_path / "run" / "report.json").is_file()
+
+
+def test_bad_options_are_refused_before_any_work(tmp_path, capsys, program_file):
+    task = tmp_path / "cell.toml"
+    task.write_text(GOOD)
+    folder = tmp_path / "a_dir.mp4"
+    folder.mkdir()
+    for argv, key in (
+        (["render", program_file, "--out", folder], "--out"),
+        (["run", task, "--out", tmp_path / "run", "--max-frames", "0"], "--max-frames"),
+        (["robots", "paper6r", "--samples", "0"], "--samples"),
+        (["validate", program_file, "--step-mm", "0.001"], "--step-mm"),
+        (["validate", program_file, "--workers", "0"], "--workers"),
+    ):
+        code, err = _run(capsys, *argv)
+        line = _one_line(err)
+        assert code == 2 and key in line, (argv, line)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_dir.mp4", "cell.toml"] and list(folder.iterdir()) == []
+
+
+def test_a_grid_the_machine_cannot_hold_is_refused_with_the_estimate(tmp_path, capsys):
+    task = tmp_path / "huge.toml"
+    task.write_text(GOOD.replace("count = [2, 2]", "count = [1000, 1000]").replace("pitch = [120.0, 120.0]", "pitch = [20.0, 20.0]"))
+    code, err = _run(capsys, "optimize", task, "--out", tmp_path / "out")
+    line = _one_line(err)
+    assert code == 3 and "box.count" in line and "GiB (estimate)" in line and "available" in line, line
+    assert not (tmp_path / "out").exists() or list((tmp_path / "out").iterdir()) == []
+
+
+def test_closed_and_full_stdout(tmp_path):
+    closed = subprocess.run(f"{sys.executable} -m vjsim robots | head -1", shell=True, capture_output=True, text=True, check=False)
+    assert "Traceback" not in closed.stderr and closed.stdout.count("\n") == 1, closed.stderr
+    with open("/dev/full", "w") as full:
+        result = subprocess.run([sys.executable, "-m", "vjsim", "robots", "paper6r"], stdout=full, stderr=subprocess.PIPE, text=True, check=False)
+    assert result.returncode == 3 and result.stderr.strip().splitlines() == ["vjsim robots: error: no space left on device; nothing was written"], result.stderr
 
 
 def test_a_set_of_outputs_appears_whole_or_not_at_all(tmp_path):

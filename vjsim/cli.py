@@ -7,6 +7,9 @@ Exit codes: 0 done and every check passed · 1 done, but some check failed · 2 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
+import os
 import signal
 import sys
 import time
@@ -15,13 +18,18 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_OK, InputError, VjsimError
+from .cameras import CAMERAS
+from .errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_ENVIRONMENT, EXIT_OK, InputError, VjsimError
 
 ROUND_TRIP_TOLERANCE = 1e-9  # m and rad
+DRAWS_NOTHING = ("robots", "optimize", "validate", "export")  # commands that never need OpenGL
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
     from .robots import load_robot, robot_names, round_trip_error
+
+    if not 1 <= args.samples <= 1_000_000:
+        raise InputError(f"expected 1..1000000 poses, got {args.samples}", key="--samples")
 
     names = args.names or robot_names()
     robots = [load_robot(name) for name in names]
@@ -131,7 +139,6 @@ def _clearance(args: argparse.Namespace, step: float) -> float | None:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-
     from .files import prepare_output_dir
     from .pipeline import check_cell_task, run_validate
     from .program import read_program
@@ -157,27 +164,68 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 def _video_backend(args: argparse.Namespace) -> tuple[str | None, str | None]:
     """(backend, None), or (None, why the video is skipped) for commands that render optionally."""
     from .errors import EnvironmentUnsupported
-    from .gl import select_backend
+    from .gl import no_opengl, select_backend
 
     if args.no_video:
+        no_opengl()
         return None, "--no-video"
     try:
         return select_backend(args.gl), None
     except EnvironmentUnsupported as error:
+        no_opengl()
         return None, str(error)
 
 
-def _render_options(args: argparse.Namespace, n_points: int):
-    from .render import RenderOptions, parse_points, parse_size
+def _parse_points(spec: str, n_points: int) -> tuple[int, ...]:
+    """Flat grid indices from ``"0-24,100"``; InputError naming ``--points`` when malformed."""
+    chosen: list[int] = []
+    for part in spec.split(","):
+        part = part.strip()
+        try:
+            first, _, last = part.partition("-")
+            lo, hi = int(first), int(last) if last else int(first)
+        except ValueError:
+            raise InputError(f"expected indices and ranges like 0-24,100, got {part!r}", key="--points") from None
+        if not 0 <= lo <= hi < n_points:
+            raise InputError(f"{part!r} is outside 0..{n_points - 1}", key="--points")
+        chosen.extend(range(lo, hi + 1))
+    return tuple(sorted(set(chosen)))
 
-    width, height = parse_size(args.size)
+
+def _parse_size(text: str) -> tuple[int, int]:
+    """``"640x480"`` → (640, 480); both even and 16..4096 (H.264 with yuv420p needs even sizes)."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"expected WIDTHxHEIGHT like 640x480, got {text!r}", key="--size") from None
+    if not (16 <= width <= 4096 and 16 <= height <= 4096 and width % 2 == 0 and height % 2 == 0):
+        raise InputError(f"expected even sizes between 16 and 4096, got {text!r}", key="--size")
+    return width, height
+
+
+def _render_options(args: argparse.Namespace, n_points: int):
+    from .render import RenderOptions
+
+    width, height = _parse_size(args.size)
     if args.fps < 1 or args.fps > 240:
         raise InputError(f"expected 1..240 frames per second, got {args.fps}", key="--fps")
-    if args.frames_per_motion < 1:
-        raise InputError(f"expected at least 1, got {args.frames_per_motion}", key="--frames-per-motion")
-    points = parse_points(args.points, n_points) if args.points else None
+    if not 1 <= args.frames_per_motion <= 10_000:
+        raise InputError(f"expected 1..10000, got {args.frames_per_motion}", key="--frames-per-motion")
+    if not 1 <= args.max_frames <= 1_000_000:
+        raise InputError(f"expected 1..1000000, got {args.max_frames}", key="--max-frames")
+    points = _parse_points(args.points, n_points) if args.points else None
     return RenderOptions(width=width, height=height, fps=args.fps, camera=args.camera, frames_per_motion=args.frames_per_motion,
                          max_frames=args.max_frames, realtime=args.realtime, points=points, quiet=args.quiet)  # fmt: skip
+
+
+def _video_path(text: str) -> Path:
+    """The --out of a film: an .mp4 or .gif file, not a directory."""
+    path = Path(text)
+    if path.is_dir():
+        raise InputError("is a directory, expected a .mp4 or .gif file", source=str(path), key="--out")
+    if path.suffix.lower() not in (".mp4", ".gif"):
+        raise InputError(f"expected a .mp4 or .gif file, got {path.name!r}", source=str(path), key="--out")
+    return path
 
 
 def _print_render(stats, backend: str, out) -> None:
@@ -194,7 +242,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     from .pipeline import check_cell_task, load_statuses
     from .program import read_program
-    from .render import check_video_path, render_video
+    from .render import render_video
     from .robots import load_robot
     from .task import load_task
 
@@ -203,7 +251,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         program = replace(program, task=check_cell_task(program, load_task(args.task)))
     robot = load_robot(program.robot)
     options = _render_options(args, len(program.points))
-    out = check_video_path(Path(args.out))
+    out = _video_path(args.out)
     from .files import prepare_output_dir
 
     prepare_output_dir(out.parent, "--out")
@@ -232,6 +280,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .robots import load_robot
 
     robot = load_robot(task.robot)
+    options = _render_options(args, task.n_points) if backend is not None else None  # checked before any work
     out_dir = prepare_output_dir(args.out)
     optimized = run_optimize(task, robot, out_dir, plots=not args.no_plots)
     _print_optimize(optimized)
@@ -243,7 +292,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         from .render import render_video
 
-        options = _render_options(args, len(optimized.program.points))
         out = out_dir / "unload.mp4"
         stats = render_video(optimized.program, robot, point_statuses(validated.report), out, options, out_dir / "stills")
         _print_render(stats, backend, out)
@@ -253,12 +301,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
     from .krl import KrlOptions, export_krl
-    from .program import read_program
+    from .program import check_commandable, read_program
+    from .robots import load_robot
 
     program = read_program(args.program)
+    robot = load_robot(program.robot)
+    check_commandable(program, robot, args.program)
     options = KrlOptions(name=args.name or program.task.name, base=args.base, velocity=args.vel, grip_output=args.out_grip)
     folder = prepare_output_dir(args.krl, "--krl")
-    paths = export_krl(program, folder, options)
+    paths = export_krl(program, robot, folder, options)
     left_out = len(program.points) - program.admissible
     print(f"KRL export of {program.task.name}: {program.admissible} grid points" + (f", {left_out} left out (not admissible)" if left_out else ""))
     for path in paths:
@@ -288,7 +339,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     t_validate = time.perf_counter()
     validated = run_validate(program, robot, out / "report.json", out / "junit.xml", 1e-3)
     t_validate = time.perf_counter() - t_validate
-    files = optimized.files + validated.files + export_krl(program, prepare_output_dir(out / "krl"), KrlOptions(name=task.name))
+    files = optimized.files + validated.files + export_krl(program, robot, prepare_output_dir(out / "krl"), KrlOptions(name=task.name))
     video = f"skipped: {skipped}"
     if backend is not None:
         from .render import RenderOptions, render_video
@@ -329,7 +380,7 @@ def _add_video_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="640x480", help="frame size WIDTHxHEIGHT (default 640x480)")
     parser.add_argument("--fps", type=int, default=30, help="frames per second of the video (default 30)")
     parser.add_argument("--points", metavar="SPEC", help="grid points by flat index, e.g. 0-24,100 (default: all)")
-    parser.add_argument("--camera", choices=["iso", "top", "side", "follow"], default="iso", help="camera (default iso)")
+    parser.add_argument("--camera", choices=list(CAMERAS), default="iso", help="camera (default iso)")
     parser.add_argument("--frames-per-motion", type=int, default=4, help="time-lapse: frames of each motion (default 4)")
     parser.add_argument("--max-frames", type=int, default=1800, help="at most this many frames, subsampled evenly (default 1800)")
     parser.add_argument("--realtime", action="store_true", help="film the motions at their real speed instead of a time-lapse")
@@ -418,18 +469,38 @@ def _terminate(signum, frame):
     raise Terminated
 
 
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush does not fail again."""
+    with contextlib.suppress(OSError, ValueError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``vjsim`` console script; returns the exit code (SIGINT 130, SIGTERM 143)."""
     args = build_parser().parse_args(argv)
+    if args.command in DRAWS_NOTHING:
+        from .gl import no_opengl
+
+        no_opengl()
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return args.run(args)
+        code = args.run(args)
+        sys.stdout.flush()  # a full or closed stdout fails here, inside the handlers below
+        return code
     except VjsimError as error:
         print(f"vjsim {args.command}: error: {error}", file=sys.stderr)
         return error.exit_code
     except Terminated:
         print(f"vjsim {args.command}: terminated", file=sys.stderr)
         return 128 + signal.SIGTERM
+    except BrokenPipeError:  # the reader of our output went away (| head): nothing more to say there
+        _quiet_stdout()
+        return 128 + signal.SIGPIPE
+    except OSError as error:
+        if error.errno != errno.ENOSPC:
+            raise
+        print(f"vjsim {args.command}: error: no space left on device{f' ({error.filename})' if error.filename else ''}; nothing was written", file=sys.stderr)
+        return EXIT_ENVIRONMENT
     except KeyboardInterrupt:
         print(f"vjsim {args.command}: interrupted", file=sys.stderr)
         return 128 + signal.SIGINT

@@ -19,6 +19,15 @@ PACKAGES = {"egl": "libegl1 libgl1-mesa-dri", "osmesa": "libosmesa6"}
 _PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
 
 
+def no_opengl() -> None:
+    """For work that draws nothing: ``MUJOCO_GL=disable``, so that importing mujoco never touches
+    OpenGL (a ``MUJOCO_GL`` that cannot work, or no OpenGL at all, must not break a validation).
+    Too late once mujoco is imported; then it changes nothing."""
+    if "mujoco" not in sys.modules:
+        os.environ["MUJOCO_GL"] = "disable"
+        os.environ.pop("PYOPENGL_PLATFORM", None)
+
+
 def probe(backend: str) -> str | None:
     """None when ``backend`` makes an OpenGL context here, else the last line of its error."""
     env = dict(os.environ, MUJOCO_GL=backend)
@@ -54,4 +63,5 @@ def select_backend(choice: str) -> str:
             return backend
         errors.append(f"MUJOCO_GL={backend}: {error}")
     packages = "; ".join(f"{PACKAGES[b]} for {b.upper()}" for b in candidates if b in PACKAGES)
-    raise EnvironmentUnsupported(f"no OpenGL context for rendering ({'; '.join(errors)}); install the Debian packages {packages}, or choose another MUJOCO_GL / --gl")
+    remedy = f"install the Debian packages {packages}" if packages else f"set MUJOCO_GL to one of {', '.join(BACKENDS)}"
+    raise EnvironmentUnsupported(f"no OpenGL context for rendering ({'; '.join(errors)}); {remedy}, or choose another MUJOCO_GL / --gl")

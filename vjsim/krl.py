@@ -26,7 +26,7 @@ from .files import write_set
 from .geometry import inverse, matrix_to_abc, wrap_angle
 from .lift import ORIENTATION_SPEED
 from .program import Program
-from .robots import Robot, load_robot
+from .robots import Robot
 
 MAX_NAME = 24
 GRIP_WAIT = 0.3  # [s]
@@ -90,10 +90,9 @@ def _pos(T: np.ndarray, st: tuple[int, int] | None) -> str:
     return "{" + _frame(T) + status + ", E1 0.0, E2 0.0, E3 0.0, E4 0.0, E5 0.0, E6 0.0}"
 
 
-def export_krl(program: Program, folder: Path, options: KrlOptions) -> list[Path]:
-    """Write ``NAME.src`` and ``NAME.dat``; returns their paths."""
+def export_krl(program: Program, robot: Robot, folder: Path, options: KrlOptions) -> list[Path]:
+    """Write ``NAME.src`` and ``NAME.dat`` of ``program`` for its ``robot``, as one set; returns their paths."""
     name = krl_name(options.name)
-    robot = load_robot(program.robot)
     task = program.task
     kuka = robot.vendor == "kuka"
     T_ref = inverse(task.T_base_box) if options.base == "box" else np.eye(4)  # T_ref_base

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import EnvironmentUnsupported, InputError
 from .files import write_set
 from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
@@ -35,8 +35,38 @@ class OptimizeOutcome:
     files: list[Path] = field(default_factory=list)
 
 
+BYTES_PER_POINT = 60_000  # optimiser, program and report of one grid point, measured on 100 x 100 and 200 x 200 grids
+BASE_BYTES = 300 * 2**20  # the interpreter, numpy, scipy, MuJoCo
+
+
+def memory_needed(task: Task) -> int:
+    """An estimate [bytes] of the memory a task's optimise-and-validate run needs at its peak."""
+    return BASE_BYTES + BYTES_PER_POINT * task.n_points
+
+
+def available_memory() -> int | None:
+    """Memory [bytes] this machine has available now (Linux ``MemAvailable``), None where unknown."""
+    try:
+        with open("/proc/meminfo") as info:
+            for line in info:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(task: Task) -> None:
+    """EnvironmentUnsupported (exit 3) before any work when the task cannot fit in this machine's memory."""
+    need, have = memory_needed(task), available_memory()
+    if have is not None and need > have:
+        raise EnvironmentUnsupported(f"{task.source}: box.count: {task.count[0]} x {task.count[1]} points need about {need / 2**30:.1f} GiB "
+                                     f"(estimate), this machine has {have / 2**30:.1f} GiB available; split the box into smaller tasks")  # fmt: skip
+
+
 def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = None) -> OptimizeOutcome:
     """Optimise a task for its ``robot`` (resolved by the caller) in memory (nothing written)."""
+    check_memory(task)
     geometry = LiftGeometry.from_task(task)
     start = time.perf_counter()
     before = taught_program(robot, geometry, task.config, task.lift_alpha)

@@ -20,6 +20,7 @@ from .errors import InputError
 from .files import write_text
 from .lift import MAX_SAMPLE_STEP, LiftGeometry
 from .optimize import GridSolution
+from .robots import Robot
 from .task import Task, task_from_dict
 
 SCHEMA = "vjsim.program/1"
@@ -148,6 +149,25 @@ def write_program(program: Program, path: str | Path) -> None:
     write_text(path, program_json(program))
 
 
+def check_commandable(program: Program, robot: Robot, source: str) -> None:
+    """Refuse a program that a controller must not be given: an admissible point whose joint
+    values lie outside the robot's limits or whose poses are not ``fk(q)`` with the program's
+    TCP (the exporters write both, and they must agree). InputError names ``source`` and the key."""
+    for i, point in enumerate(program.points):
+        if not point.admissible:
+            continue
+        outside = (point.q < robot.lower - 1e-9) | (point.q > robot.upper + 1e-9)
+        if outside.any():
+            s, j = np.argwhere(outside)[0]
+            raise InputError(f"A{j + 1} = {np.degrees(point.q[s, j]):.3f} deg at sample {s} is outside the robot's limits "
+                             f"[{np.degrees(robot.lower[j]):g}, {np.degrees(robot.upper[j]):g}]", source=source, key=f"points[{i}].q")  # fmt: skip
+        T = robot.fk(point.q) @ program.T_flange_tcp
+        dp = np.linalg.norm(T[:, :3, 3] - point.poses[:, :3, 3], axis=-1).max()
+        dr = np.abs(T[:, :3, :3] - point.poses[:, :3, :3]).max()
+        if dp > 1e-6 or dr > 1e-6:
+            raise InputError(f"the poses are not the forward kinematics of q ({dp * 1e3:.3f} mm, {dr:.2e} apart)", source=source, key=f"points[{i}].poses")
+
+
 # -- reading ----------------------------------------------------------------------------------
 
 
@@ -194,6 +214,8 @@ def read_program(path: str | Path) -> Program:
         data = json.loads(text, parse_constant=_reject_constant)
     except ValueError as error:
         raise InputError(f"not valid JSON ({error})", source=source) from None
+    except RecursionError:
+        raise InputError("nested too deeply to be a program.json", source=source) from None
     if not isinstance(data, dict):
         raise InputError("expected a JSON object", source=source)
     schema = data.get("schema")
@@ -216,7 +238,7 @@ def read_program(path: str | Path) -> Program:
         if not isinstance(raw, dict):
             raise InputError("expected an object", source=source, key=f"points[{i}]")
         index = _field(raw, "index", source, key)
-        if index != expected_index[i].tolist():
+        if not isinstance(index, list) or any(isinstance(x, bool) or not isinstance(x, int) for x in index) or index != expected_index[i].tolist():
             raise InputError(f"expected grid index {expected_index[i].tolist()}, got {index!r}", source=source, key=key + "index")
         config = _field(raw, "config", source, key)
         if isinstance(config, bool) or config not in range(8):

@@ -26,6 +26,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 from tqdm import tqdm
 
+from .cameras import CAMERAS
 from .cycle import CyclePlanner, Trajectory
 from .errors import EnvironmentUnsupported, InputError
 from .files import atomic_path
@@ -38,7 +39,6 @@ from .scene import PARK, CellModel, build_cell
 
 STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
 STATUS_TEXT = {PASSED: "PASSED", FAILED: "FAILED", NOT_ADMISSIBLE: "NOT ADMISSIBLE"}
-CAMERAS = ("iso", "top", "side", "follow")
 FILM_STEP = 5e-3  # [m] the film samples the cycle more coarsely than the replay
 _RND_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
@@ -66,33 +66,6 @@ class RenderStats:
     @property
     def fps(self) -> float:
         return self.frames / max(self.seconds, 1e-9)
-
-
-def parse_points(spec: str, n_points: int) -> tuple[int, ...]:
-    """Flat grid indices from ``"0-24,100"``; InputError naming ``--points`` when malformed."""
-    chosen: list[int] = []
-    for part in spec.split(","):
-        part = part.strip()
-        try:
-            first, _, last = part.partition("-")
-            lo, hi = int(first), int(last) if last else int(first)
-        except ValueError:
-            raise InputError(f"expected indices and ranges like 0-24,100, got {part!r}", key="--points") from None
-        if not 0 <= lo <= hi < n_points:
-            raise InputError(f"{part!r} is outside 0..{n_points - 1}", key="--points")
-        chosen.extend(range(lo, hi + 1))
-    return tuple(sorted(set(chosen)))
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``"640x480"`` → (640, 480); both even and 16..4096 (H.264 with yuv420p needs even sizes)."""
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"expected WIDTHxHEIGHT like 640x480, got {text!r}", key="--size") from None
-    if not (16 <= width <= 4096 and 16 <= height <= 4096 and width % 2 == 0 and height % 2 == 0):
-        raise InputError(f"expected even sizes between 16 and 4096, got {text!r}", key="--size")
-    return width, height
 
 
 def configure_model(model: mujoco.MjModel, width: int, height: int) -> None:
@@ -135,18 +108,20 @@ class Film:
         size = np.array([(task.count[0] - 1) * task.pitch[0], (task.count[1] - 1) * task.pitch[1]])
         corners = np.array([[x, y, 0.0, 1.0] for x in (0.0, size[0]) for y in (0.0, size[1])]) @ C.T
         points = np.vstack([corners[:, :3], [[0.0, 0.0, 0.0], [0.0, 0.0, robot.opw.c1 + 0.5 * robot.opw.c2]]])
+        if preset not in CAMERAS:
+            raise InputError(f"unknown camera {preset!r}; available: {', '.join(CAMERAS)}", key="camera")
+        view = CAMERAS[preset]
         camera = mujoco.MjvCamera()
+        camera.azimuth, camera.elevation = view.azimuth, view.elevation
         self.box_span = np.ptp(corners[:, :2], axis=0).max() + 4 * task.scene.wall_margin
-        if preset == "top":
+        if view.frame == "box":
             camera.lookat[:] = corners[:, :3].mean(axis=0)
-            camera.distance, camera.azimuth, camera.elevation = max(1.9 * self.box_span, 1.2), 90.0, -89.0  # above the arm
-        elif preset == "follow":
-            camera.distance, camera.azimuth, camera.elevation = 0.8, 135.0, -30.0
+            camera.distance = max(1.9 * self.box_span, 1.2)  # above the arm
+        elif view.frame == "tcp":
+            camera.distance = 0.8
         else:
             camera.lookat[:] = 0.5 * (points.min(axis=0) + points.max(axis=0))
-            span = np.linalg.norm(np.ptp(points, axis=0))
-            camera.distance = 1.7 * span
-            camera.azimuth, camera.elevation = (135.0, -28.0) if preset == "iso" else (90.0, -8.0)
+            camera.distance = 1.7 * np.linalg.norm(np.ptp(points, axis=0))
         return camera
 
     def frame(self, q: np.ndarray, tube: tuple[np.ndarray, np.ndarray] | None, lines: list[tuple[str, tuple]],
@@ -166,7 +141,7 @@ class Film:
             d.qpos[a : a + 3], d.qpos[a + 3 : a + 7] = tube
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        if self.options.camera == "follow":
+        if CAMERAS[self.options.camera].frame == "tcp":
             self.camera.lookat[:] = d.site_xpos[cell.tcp_site]
         self.renderer.update_scene(d, self.camera, self.option)
         for flag in _RND_OFF:
@@ -257,10 +232,10 @@ def _overlay(program: Program, statuses: list[str], index: int) -> list[tuple[st
 
 
 def check_video_path(path: Path) -> Path:
-    """``path`` if it names an .mp4 or .gif file, else InputError naming ``--out``."""
+    """``path`` if it names an .mp4 or .gif file (not a directory), else InputError."""
     path = Path(path)
-    if path.suffix.lower() not in (".mp4", ".gif"):
-        raise InputError(f"expected a .mp4 or .gif file, got {path.name!r}", source=str(path), key="--out")
+    if path.is_dir() or path.suffix.lower() not in (".mp4", ".gif"):
+        raise InputError("expected a .mp4 or .gif file", source=str(path))
     return path
 
 
@@ -278,7 +253,7 @@ def render_video(program: Program, robot: Robot, statuses: list[str], out: Path,
     planner = CyclePlanner(program.task, robot, LiftGeometry.from_task(program.task), FILM_STEP, cell.reach)
     shots = plan_shots(program, planner, cell, options)
     if not shots:
-        raise InputError("no frames: the selected points have no motions", key="--points")
+        raise InputError("no frames: the selected points have no motions", key="points")
     film = Film(cell, statuses, options)
     start = time.perf_counter()
     try:

@@ -22,11 +22,13 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from tqdm import tqdm
 
 from .checks import (
     CHECKS,
@@ -208,8 +210,12 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), workers if workers == 1 else CHUNKS_PER_WORKER * workers) if chunk.size]
     cell = cell or build_cell(task, robot, visuals=False, clearance=clearance)
     jobs = [(program, robot, task, step, clearance, chunk) for chunk in chunks]
+    progress = tqdm(total=len(admissible), desc="replay", unit="point", disable=None, file=sys.stderr)  # a bar on a terminal only
     if workers == 1:
-        results = [_replay_points(*job, cell=cell) for job in jobs]
+        results = []
+        for job in jobs:
+            results.append(_replay_points(*job, cell=cell))
+            progress.update(len(job[-1]))
     else:
         # fork where the platform has it: the workers inherit the compiled cell, and a spawned worker
         # would re-import the caller's main module (breaking scripts without a main guard); forking
@@ -217,13 +223,17 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_adopt, initargs=(cell,))
         try:
-            results = list(pool.map(_replay_points, *zip(*jobs)))
+            results = []
+            for job, result in zip(jobs, pool.map(_replay_points, *zip(*jobs))):
+                results.append(result)
+                progress.update(len(job[-1]))
         except BaseException:  # interrupted or terminated: stop the workers now, not after their ranges
             for child in multiprocessing.active_children():
                 child.terminate()
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown()
+    progress.close()
     for chunk, result in zip(chunks, results):
         for i, report in zip(chunk, result):
             reports[i].failures += report.failures

@@ -246,6 +246,8 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     name = data.pop("name", default_name)
     if not isinstance(name, str) or not name.strip():
         raise read.fail("name", f"expected a non-empty string, got {_kind(name)}")
+    if any(ord(c) < 32 or ord(c) == 127 for c in name) or len(name) > 200:
+        raise read.fail("name", "expected at most 200 printable characters (it names files and reports), got control characters or more")
     if "robot" not in data:
         raise read.fail("robot", f"missing required key; available: {', '.join(robot_names())}")
     robot = data.pop("robot")
@@ -314,8 +316,33 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
         place_abc=place_abc,
         source=source,
     )
+    _check_magnitudes(task, read)
     _check_geometry(task, read)
     return task
+
+
+MAX_LENGTH = 1000.0  # [m] no length of a robot cell is longer: larger numbers are typos, and overflow later
+MAX_ANGLE = 1000.0  # [rad]
+SPEED_RANGE = (1e-4, 10.0)  # [m/s] the KRL export writes $VEL.CP with 4 decimals
+
+
+def _check_magnitudes(task: Task, read: _Reader) -> None:
+    """Refuse numbers that are finite but no cell has (they overflow in later arithmetic)."""
+    sc, g = task.scene, task.gripper
+    lengths = {"tool.xyz": task.tool_xyz, "box.xyz": task.box_xyz, "box.pitch": task.pitch, "lift.height": (task.lift_height,),
+               "place.xyz": task.place_xyz or (), "gripper.body": g.body, "scene.pedestal": sc.pedestal or ()}  # fmt: skip
+    lengths |= {f"scene.{k}": (getattr(sc, k),) for k in ("tube_radius", "tube_height", "wall_height", "wall_margin", "clearance")}
+    lengths |= {f"gripper.{k}": (getattr(g, k),) for k in ("finger_length", "finger_width", "finger_thickness", "stroke", "grip_depth")}
+    angles = {"tool.abc": task.tool_abc, "box.abc": task.box_abc, "lift.alpha": (task.lift_alpha,), "place.abc": task.place_abc or ()}
+    for i, o in enumerate(sc.obstacles):
+        lengths |= {f"scene.obstacle[{i}].xyz": o.xyz, f"scene.obstacle[{i}].size": o.size}
+        angles[f"scene.obstacle[{i}].abc"] = o.abc
+    for table, limit, unit in ((lengths, MAX_LENGTH, "m"), (angles, MAX_ANGLE, "rad")):
+        for key, values in table.items():
+            if any(abs(v) > limit for v in values):
+                raise read.fail(key, f"{max(abs(v) for v in values):g} {unit} after unit conversion; at most {limit:g} {unit} accepted")
+    if not SPEED_RANGE[0] <= sc.speed <= SPEED_RANGE[1]:
+        raise read.fail("scene.speed", f"{sc.speed * 1e3:g} mm/s; expected {SPEED_RANGE[0] * 1e3:g} to {SPEED_RANGE[1] * 1e3:g} mm/s")
 
 
 def _check_geometry(task: Task, read: _Reader) -> None:
@@ -409,6 +436,8 @@ def parse_task_text(text: str, source: str, default_name: str = "task") -> Task:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise InputError(f"TOML syntax error: {error}", source=source) from None
+    except RecursionError:
+        raise InputError("nested too deeply to be a task file", source=source) from None
     return _parse(raw, source, default_name, MM, DEG)
 
 
