@@ -117,3 +117,39 @@ def test_kr6_upper_arm_clears_its_base_within_its_limits():
         mujoco.mj_collision(model, data)
         pairs = {frozenset(model.geom_bodyid[c.geom]) for c in data.contact[: data.ncon] if c.dist < 0}
         assert frozenset((base, arm)) not in pairs, np.degrees(a2)
+
+
+def test_an_installed_wheel_finds_the_models(tmp_path):
+    """The models live in mjcf/ at the top of the repository (vjsim/mjcf links there) and travel in the wheel."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    top = Path(__file__).resolve().parents[1]
+    assert (top / "mjcf" / "kr6r700sixx.xml").is_file() and (top / "vjsim" / "mjcf").is_symlink()
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", str(top), "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist")], check=True, capture_output=True)
+    wheel = next((tmp_path / "dist").glob("vjsim-*.whl"))
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(tmp_path / "site"), str(wheel)], check=True, capture_output=True)
+    code = "import vjsim.mjcf as m, vjsim; p = m.model_path('kr6r700sixx'); print(vjsim.__file__); print(p, p.is_file())"
+    result = subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, {str(tmp_path / 'site')!r}); {code}"], capture_output=True, text=True, check=True)
+    package, model = result.stdout.splitlines()
+    assert package.startswith(str(tmp_path / "site")) and model.endswith("vjsim/mjcf/kr6r700sixx.xml True"), result.stdout
+
+
+def test_written_mesh_model_opens_without_rtb_data(tmp_path):
+    """`vjsim robots NAME --write-mjcf DIR`: the mesh model with its meshes beside it, same kinematics and geoms."""
+    from vjsim.cli import main
+
+    assert main(["robots", "kr6r700sixx", "--write-mjcf", str(tmp_path)]) == 0
+    robot = vjsim.load_robot("kr6r700sixx")
+    written = mujoco.MjModel.from_xml_path(str(tmp_path / "kr6r700sixx.xml"))
+    built = robot_spec(robot).compile()
+    assert written.ngeom == built.ngeom and written.nmesh == built.nmesh
+    assert all(p.suffix == ".stl" for p in (tmp_path / "kr6r700sixx_meshes").iterdir())
+    data = mujoco.MjData(written)
+    site = mujoco.mj_name2id(written, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
+    for q in np.random.default_rng(6).uniform(robot.lower, robot.upper, size=(50, 6)):
+        data.qpos[:6] = q
+        mujoco.mj_kinematics(written, data)
+        assert np.abs(data.site_xpos[site] - robot.fk(q)[:3, 3]).max() < 1e-9
+    assert np.allclose(np.sort(written.mesh_vertnum), np.sort(built.mesh_vertnum))

@@ -8,8 +8,7 @@ import pytest
 from cells import kr6_cell
 
 from vjsim.lift import LiftGeometry
-from vjsim.pipeline import optimize_task
-from vjsim.program import build_program
+from vjsim.pipeline import build_program, optimize_task
 from vjsim.replay import Replayer, replay_program
 from vjsim.robots import load_robot
 from vjsim.scene import build_cell

@@ -1,8 +1,38 @@
-"""vjsim: virtual-joint optimisation and MuJoCo validation of grid pick-and-place programs."""
+"""vjsim: virtual-joint optimisation and MuJoCo validation of grid pick-and-place programs.
 
+The main entry points, as the command line uses them::
+
+    import vjsim
+    task = vjsim.load_task("cell.toml")                    # task file (mm, deg) -> Task (SI)
+    robot = vjsim.load_robot(task.robot)                    # the robot, resolved once per run
+    program = vjsim.optimize_task(task, robot).program      # alpha0/alpha1 per grid point
+    vjsim.write_program(program, "program.json")
+    program = vjsim.read_program("program.json")            # validated on read
+    replay = vjsim.replay_program(program, robot)           # the MuJoCo proof; replay.passed
+    vjsim.export_krl(program, robot, folder, vjsim.KrlOptions(name="cell"))
+    vjsim.render_video(program, robot, statuses, "unload.mp4", vjsim.RenderOptions())
+
+The names that need MuJoCo (``replay_program``, ``render_video``, ``RenderOptions``) are imported
+on first use: MuJoCo fixes its OpenGL backend at import, so that :func:`vjsim.gl.select_backend`
+can still choose it before.
+"""
+
+from importlib import import_module
+
+from ._version import __version__
 from .errors import EnvironmentUnsupported, InputError, VjsimError
+from .krl import KrlOptions, export_krl
+from .program import read_program, write_program
 from .robots import Robot, load_robot, robot_names
+from .task import load_task
 
-__version__ = "0.1.0"
+_LAZY = {"optimize_task": "pipeline", "replay_program": "replay", "render_video": "render", "RenderOptions": "render"}
 
-__all__ = ["EnvironmentUnsupported", "InputError", "Robot", "VjsimError", "__version__", "load_robot", "robot_names"]
+__all__ = ["EnvironmentUnsupported", "InputError", "KrlOptions", "RenderOptions", "Robot", "VjsimError", "__version__", "export_krl",
+           "load_robot", "load_task", "optimize_task", "read_program", "render_video", "replay_program", "robot_names", "write_program"]  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'vjsim' has no attribute {name!r}")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .cameras import CAMERAS
 from .errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_ENVIRONMENT, EXIT_OK, InputError, VjsimError
 
@@ -35,12 +35,16 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     robots = [load_robot(name) for name in names]
     if args.write_mjcf:
         from .files import prepare_output_dir, write_text
-        from .mjcf import robot_mjcf
+        from .mjcf import robot_mjcf, write_mesh_model
 
         folder = prepare_output_dir(args.write_mjcf, "--write-mjcf")
         for robot in robots:
-            write_text(Path(folder) / f"{robot.name}.xml", robot_mjcf(robot))
-            print(f"wrote {Path(folder) / f'{robot.name}.xml'}")
+            if robot.description and not args.primitives:
+                paths = write_mesh_model(robot, folder)
+                print(f"wrote {paths[0]} and its {len(paths) - 1} meshes in {paths[0].with_suffix('').name}_meshes/")
+            else:
+                write_text(folder / f"{robot.name}.xml", robot_mjcf(robot))
+                print(f"wrote {folder / f'{robot.name}.xml'}")
         return EXIT_OK
     failed = 0
     for robot in robots:
@@ -275,18 +279,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     workers = _workers(args)
     task = load_task(args.task)
     backend, skipped = _video_backend(args)  # before the replay imports mujoco
-    from .pipeline import run_optimize, run_validate
+    from .pipeline import run_task
     from .report import point_statuses
     from .robots import load_robot
 
     robot = load_robot(task.robot)
     options = _render_options(args, task.n_points) if backend is not None else None  # checked before any work
     out_dir = prepare_output_dir(args.out)
-    optimized = run_optimize(task, robot, out_dir, plots=not args.no_plots)
-    _print_optimize(optimized)
-    start = time.perf_counter()
-    validated = run_validate(optimized.program, robot, out_dir / "report.json", out_dir / "junit.xml", step, clearance=clearance, workers=workers)
-    _print_validate(validated, time.perf_counter() - start)
+    outcome = run_task(task, robot, out_dir, not args.no_plots, step, clearance, workers, optimized=_print_optimize)
+    optimized, validated = outcome.optimized, outcome.validated
+    _print_validate(validated, outcome.validate_seconds)
     if backend is None:
         print(f"video skipped: {skipped}")
     else:
@@ -326,7 +328,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = prepare_output_dir(args.out)
     backend, skipped = _video_backend(args)  # before anything imports mujoco
     from .krl import KrlOptions, export_krl
-    from .pipeline import run_optimize, run_validate
+    from .pipeline import run_task
     from .report import point_statuses
     from .robots import load_robot
 
@@ -334,11 +336,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     task = load_task(builtin_task_path("paper_box"))
     robot = load_robot(task.robot)
     print(f"vjsim demo: the seed paper's box ({task.count[0]} x {task.count[1]} tubes, {task.robot}) through every stage, into {out}")
-    optimized = run_optimize(task, robot, out, plots=True)
+    outcome = run_task(task, robot, out)
+    optimized, validated, t_validate = outcome.optimized, outcome.validated, outcome.validate_seconds
     program = optimized.program
-    t_validate = time.perf_counter()
-    validated = run_validate(program, robot, out / "report.json", out / "junit.xml", 1e-3)
-    t_validate = time.perf_counter() - t_validate
     files = optimized.files + validated.files + export_krl(program, robot, prepare_output_dir(out / "krl"), KrlOptions(name=task.name))
     video = f"skipped: {skipped}"
     if backend is not None:
@@ -396,7 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     robots = sub.add_parser("robots", help="list the built-in robots and self-check their kinematics")
     robots.add_argument("names", nargs="*", help="robots to show (default: all)")
     robots.add_argument("--samples", type=int, default=1000, help="random poses per robot (default 1000)")
-    robots.add_argument("--write-mjcf", metavar="DIR", help="write the robots' MJCF models (vjsim/mjcf/ holds the shipped ones)")
+    robots.add_argument("--write-mjcf", metavar="DIR", help="write the robots' MuJoCo models: the mesh model with its meshes beside it where the robot has one")
+    robots.add_argument("--primitives", action="store_true", help="with --write-mjcf: the primitive models, as shipped in mjcf/")
     robots.set_defaults(run=_cmd_robots)
 
     optimize = sub.add_parser("optimize", help="choose alpha0/alpha1 per grid point; write program.json and plots")

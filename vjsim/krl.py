@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .errors import InputError
 from .files import write_set
 from .geometry import inverse, matrix_to_abc, wrap_angle

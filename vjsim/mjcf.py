@@ -5,7 +5,7 @@ get their ROS-Industrial URDF chain (link frames, axes) with one collision mesh 
 collides its convex hull) and the visual mesh where it is an STL (KUKA's DAE visuals are not
 readable by MuJoCo: their collision mesh is drawn instead), read from the installed package.
 Every other robot gets the primitive model below, generated from its OPW data and kept in
-``vjsim/mjcf/`` (the mesh robots have one there too, for viewers without rtb-data).
+``mjcf/`` at the top of the repository (``vjsim/mjcf`` links there; the mesh robots have a primitive one there too).
 
 The kinematic tree reproduces :func:`vjsim.kinematics.forward` exactly: joint i turns about
 its OPW axis (z, y, y, z, y, z) scaled by the joint's sign, and each body is pre-rotated by
@@ -18,7 +18,7 @@ sized by :attr:`Robot.link_radius`, position actuators named after the joints, a
 keyframe. Contacts inside the wrist (links 4–6 and whatever is mounted on the flange) are
 excluded in the scene: those are design clearances of the robot, not checks of the program.
 
-``python -m vjsim robots --write-mjcf DIR`` writes the files; a test keeps the shipped files
+``python -m vjsim robots --write-mjcf DIR --primitives`` writes the files; a test keeps the shipped files
 equal to this generator's output.
 """
 
@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import InputError
+from .files import atomic_path, write_text
 from .meshes import convex_parts
 from .robots import Robot
 from .urdf import read_macro
@@ -220,6 +221,39 @@ def mounting_height(robot: Robot) -> float:
     link = read_macro(robot.description).links[0]
     T = link.T_link_collision
     return float(min((v @ T[:3, :3].T + T[:3, 3])[:, 2].min() for v, _ in convex_parts(link.collision)))
+
+
+def write_mesh_model(robot: Robot, folder: Path) -> list[Path]:
+    """Write the mesh model of a robot with a description as ``folder/NAME.xml`` with its meshes
+    beside it in ``folder/NAME_meshes/`` (STL: the collision parts and the visual meshes), so that
+    viewers without rtb-data open it (``python -m mujoco.viewer --mjcf folder/NAME.xml``)."""
+    import trimesh
+
+    spec = mesh_spec(robot)
+    meshes = folder / f"{robot.name}_meshes"
+    meshes.mkdir(parents=True, exist_ok=True)
+    written = []
+    for mesh in spec.meshes:
+        target = meshes / f"{mesh.name}.stl"
+        if mesh.file:
+            written.append(_copy(Path(mesh.file), target))
+        else:
+            vertices, faces = np.asarray(mesh.uservert).reshape(-1, 3), np.asarray(mesh.userface).reshape(-1, 3)
+            with atomic_path(target) as tmp:
+                trimesh.Trimesh(vertices, faces, process=False).export(tmp, file_type="stl")
+            written.append(target)
+            mesh.uservert, mesh.userface = [], []
+        mesh.file = f"{meshes.name}/{target.name}"
+    spec.modelfiledir = str(folder)
+    path = folder / f"{robot.name}.xml"
+    write_text(path, spec.to_xml())
+    return [path, *written]
+
+
+def _copy(source: Path, target: Path) -> Path:
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(source.read_bytes())
+    return target
 
 
 def robot_spec(robot: Robot, meshes: bool = True) -> mujoco.MjSpec:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from .errors import EnvironmentUnsupported, InputError
 from .files import write_set
 from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
-from .program import Program, build_program, program_json
+from .program import FINGER_CAP, Program, ProgramPoint, program_json
 from .replay import Replay, replay_program
 from .report import SCHEMA as REPORT_SCHEMA
 from .report import junit_xml, point_statuses, report_dict, write_report
@@ -62,6 +63,32 @@ def check_memory(task: Task) -> None:
     if have is not None and need > have:
         raise EnvironmentUnsupported(f"{task.source}: box.count: {task.count[0]} x {task.count[1]} points need about {need / 2**30:.1f} GiB "
                                      f"(estimate), this machine has {have / 2**30:.1f} GiB available; split the box into smaller tasks")  # fmt: skip
+
+
+def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution) -> Program:
+    """Assemble the program from the optimiser's solution and the taught ('before') evaluation."""
+    indices = task.grid_indices()
+    alphas = geometry.sample_alphas(solution.alpha0, solution.alpha1)
+    poses = geometry.tcp_poses(np.arange(len(indices)), alphas)
+    r = solution.result
+    points = [
+        ProgramPoint(
+            index=(int(indices[i, 0]), int(indices[i, 1])),
+            config=int(solution.config[i]),
+            alpha=(float(solution.alpha0[i]), float(solution.alpha1[i])),
+            admissible=bool(r.admissible[i]),
+            slack=float(r.slack[i]),
+            limit_violation=float(r.violation[i]),
+            margin=float(r.margin[i]),
+            poses=poses[i],
+            q=r.q[i],
+            jump=float(r.jump[i]),
+            speed=float(r.speed[i]),
+            finger=float(min(r.finger[i], FINGER_CAP)),
+        )
+        for i in range(len(indices))
+    ]
+    return Program(task, task.T_flange_tcp, points, int(before.result.admissible.sum()))
 
 
 def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = None) -> OptimizeOutcome:
@@ -131,6 +158,27 @@ def run_validate(program: Program, robot: Robot, report_path: Path, junit_path: 
     report = report_dict(program, replay)
     files = write_set({report_path: lambda path: write_report(report, path), junit_path: lambda path: path.write_text(junit_xml(report), encoding="utf-8")})
     return ValidateOutcome(replay, report, files)
+
+
+@dataclass
+class RunOutcome:
+    """Both stages of a run: the optimise and validate outcomes, and the validation's wall time [s]."""
+
+    optimized: OptimizeOutcome
+    validated: ValidateOutcome
+    validate_seconds: float
+
+
+def run_task(task: Task, robot: Robot, out_dir: Path, plots: bool = True, step: float = 1e-3, clearance: float | None = None,
+             workers: int | None = None, optimized: Callable[[OptimizeOutcome], None] | None = None) -> RunOutcome:  # fmt: skip
+    """Optimise ``task`` into ``out_dir`` (program.json and plots), then validate the program there
+    (report.json, junit.xml); ``optimized`` is called between the stages (to report progress)."""
+    first = run_optimize(task, robot, out_dir, plots=plots)
+    if optimized is not None:
+        optimized(first)
+    start = time.perf_counter()
+    second = run_validate(first.program, robot, out_dir / "report.json", out_dir / "junit.xml", step, clearance=clearance, workers=workers)
+    return RunOutcome(first, second, time.perf_counter() - start)
 
 
 def load_statuses(program: Program, robot: Robot, report_path: Path) -> tuple[list[str], str | None]:

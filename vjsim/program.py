@@ -18,8 +18,7 @@ import numpy as np
 
 from .errors import InputError
 from .files import write_text
-from .lift import MAX_SAMPLE_STEP, LiftGeometry
-from .optimize import GridSolution
+from .lift import MAX_SAMPLE_STEP
 from .robots import Robot
 from .task import Task, task_from_dict
 
@@ -83,32 +82,6 @@ class Program:
     @property
     def admissible(self) -> int:
         return sum(p.admissible for p in self.points)
-
-
-def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution) -> Program:
-    """Assemble the program from the optimiser's solution and the taught ('before') evaluation."""
-    indices = task.grid_indices()
-    alphas = geometry.sample_alphas(solution.alpha0, solution.alpha1)
-    poses = geometry.tcp_poses(np.arange(len(indices)), alphas)
-    r = solution.result
-    points = [
-        ProgramPoint(
-            index=(int(indices[i, 0]), int(indices[i, 1])),
-            config=int(solution.config[i]),
-            alpha=(float(solution.alpha0[i]), float(solution.alpha1[i])),
-            admissible=bool(r.admissible[i]),
-            slack=float(r.slack[i]),
-            limit_violation=float(r.violation[i]),
-            margin=float(r.margin[i]),
-            poses=poses[i],
-            q=r.q[i],
-            jump=float(r.jump[i]),
-            speed=float(r.speed[i]),
-            finger=float(min(r.finger[i], FINGER_CAP)),
-        )
-        for i in range(len(indices))
-    ]
-    return Program(task, task.T_flange_tcp, points, int(before.result.admissible.sum()))
 
 
 def program_to_dict(program: Program) -> dict[str, Any]:
