@@ -145,9 +145,9 @@ def test_non_kuka_robot_exports_without_status(tmp_path):
 
 
 def test_bad_options():
-    with pytest.raises(InputError, match="--vel"):
+    with pytest.raises(InputError, match="velocity"):
         KrlOptions(name="x", velocity=0)
-    with pytest.raises(InputError, match="--out-grip"):
+    with pytest.raises(InputError, match="grip_output"):
         KrlOptions(name="x", grip_output=0)
-    with pytest.raises(InputError, match="--base"):
+    with pytest.raises(InputError, match="base"):
         KrlOptions(name="x", base="world")

@@ -284,3 +284,14 @@ def test_interrupted_render_leaves_no_file(tmp_path, program_file, egl):
     assert process.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert list(out.iterdir()) == []  # neither the video nor its temporary file
+
+
+@pytest.mark.parametrize("text", ["[", "[1, 2]", '{"schema": "vjsim.report/1", "points": [1, 2, 3, 4]}',
+                                  '{"schema": "vjsim.report/1", "points": [{"passed": "yes", "failures": []}, {}, {}, {}]}'])  # fmt: skip
+def test_malformed_render_reports(tmp_path, program_file, text, egl):
+    report = tmp_path / "report.json"
+    report.write_text(text)
+    result = subprocess.run([sys.executable, "-m", "vjsim", "render", str(program_file), "--out", str(tmp_path / "x.mp4"), "--report", str(report)],
+                            capture_output=True, text=True, check=False)  # fmt: skip
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1 and str(report) in result.stderr, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.json"]

@@ -101,7 +101,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from .task import load_task
 
     task = load_task(args.task)
-    out_dir = prepare_output_dir(args.out)
+    out_dir = prepare_output_dir(args.out, "--out")
     outcome = run_optimize(task, load_robot(task.robot), out_dir, plots=not args.no_plots)
     _print_optimize(outcome)
     program = outcome.program
@@ -285,7 +285,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     robot = load_robot(task.robot)
     options = _render_options(args, task.n_points) if backend is not None else None  # checked before any work
-    out_dir = prepare_output_dir(args.out)
+    out_dir = prepare_output_dir(args.out, "--out")
     outcome = run_task(task, robot, out_dir, not args.no_plots, step, clearance, workers, optimized=_print_optimize)
     optimized, validated = outcome.optimized, outcome.validated
     _print_validate(validated, outcome.validate_seconds)
@@ -309,7 +309,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
     program = read_program(args.program)
     robot = load_robot(program.robot)
     check_commandable(program, robot, args.program)
-    options = KrlOptions(name=args.name or program.task.name, base=args.base, velocity=args.vel, grip_output=args.out_grip)
+    try:
+        options = KrlOptions(name=args.name or program.task.name, base=args.base, velocity=args.vel, grip_output=args.out_grip)
+    except InputError as error:  # the library names its fields; the command line, its flags
+        flag = {"base": "--base", "velocity": "--vel", "grip_output": "--out-grip"}[error.key]
+        raise InputError(str(error).split(": ", 1)[1], key=flag) from None
     folder = prepare_output_dir(args.krl, "--krl")
     paths = export_krl(program, robot, folder, options)
     left_out = len(program.points) - program.admissible
@@ -325,7 +329,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
     from .task import builtin_task_path, load_task
 
-    out = prepare_output_dir(args.out)
+    out = prepare_output_dir(args.out, "--out")
     backend, skipped = _video_backend(args)  # before anything imports mujoco
     from .krl import KrlOptions, export_krl
     from .pipeline import run_task
@@ -339,7 +343,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     outcome = run_task(task, robot, out)
     optimized, validated, t_validate = outcome.optimized, outcome.validated, outcome.validate_seconds
     program = optimized.program
-    files = optimized.files + validated.files + export_krl(program, robot, prepare_output_dir(out / "krl"), KrlOptions(name=task.name))
+    files = optimized.files + validated.files + export_krl(program, robot, prepare_output_dir(out / "krl", "--out"), KrlOptions(name=task.name))
     video = f"skipped: {skipped}"
     if backend is not None:
         from .render import RenderOptions, render_video

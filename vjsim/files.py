@@ -89,8 +89,9 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def prepare_output_dir(path: str | Path, option: str = "--out") -> Path:
-    """Create an output folder (and parents); InputError if it is a file or not writable."""
+def prepare_output_dir(path: str | Path, option: str | None = None) -> Path:
+    """Create an output folder (and parents); InputError (naming ``option``, the caller's name for
+    it) if it is a file or not writable. Removes the temporary files of dead runs in it."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise InputError("exists and is not a directory", source=str(path), key=option)

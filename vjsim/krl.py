@@ -43,11 +43,11 @@ class KrlOptions:
 
     def __post_init__(self):
         if self.base not in ("robot", "box"):
-            raise InputError(f"expected robot or box, got {self.base!r}", key="--base")
+            raise InputError(f"expected robot or box, got {self.base!r}", key="base")
         if not 0.0 < self.velocity <= 100.0:
-            raise InputError(f"expected a percentage in (0, 100], got {self.velocity:g}", key="--vel")
+            raise InputError(f"expected a percentage in (0, 100], got {self.velocity:g}", key="velocity")
         if not 1 <= self.grip_output <= 4096:
-            raise InputError(f"expected an output number 1..4096, got {self.grip_output}", key="--out-grip")
+            raise InputError(f"expected an output number 1..4096, got {self.grip_output}", key="grip_output")
 
 
 def krl_name(text: str) -> str:

@@ -190,10 +190,14 @@ def load_statuses(program: Program, robot: Robot, report_path: Path) -> tuple[li
         report = report_dict(program, replay_program(program, robot))
         return point_statuses(report), f"no report at {report_path}: replayed the program to colour the tubes"
     try:
-        report = json.loads(report_path.read_text())
-    except (OSError, ValueError) as error:
-        raise InputError(f"cannot read the report ({error})", source=str(report_path)) from None
+        report = json.loads(report_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as error:
+        raise InputError(f"cannot read the report ({type(error).__name__}: {error})", source=str(report_path)) from None
     points = report.get("points") if isinstance(report, dict) else None
-    if not (report.get("schema") == REPORT_SCHEMA and isinstance(points, list) and len(points) == len(program.points)):
+    if not (isinstance(report, dict) and report.get("schema") == REPORT_SCHEMA and isinstance(points, list) and len(points) == len(program.points)):
         raise InputError(f"not a {REPORT_SCHEMA} report of this program's {len(program.points)} points", source=str(report_path))
+    for i, point in enumerate(points):
+        failures = point.get("failures") if isinstance(point, dict) else None
+        if not (isinstance(point.get("passed") if isinstance(point, dict) else None, bool) and isinstance(failures, list) and all(isinstance(f, dict) for f in failures)):
+            raise InputError("expected passed (true or false) and a list of failures", source=str(report_path), key=f"points[{i}]")
     return point_statuses(report), None

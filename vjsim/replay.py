@@ -209,7 +209,8 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     # several ranges per worker, taken as workers free up: the points' cycles differ in length
     chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), workers if workers == 1 else CHUNKS_PER_WORKER * workers) if chunk.size]
     cell = cell or build_cell(task, robot, visuals=False, clearance=clearance)
-    jobs = [(program, robot, task, step, clearance, chunk) for chunk in chunks]
+    geometry = LiftGeometry.from_task(task)
+    jobs = [(program, robot, geometry, step, chunk) for chunk in chunks]
     progress = tqdm(total=len(admissible), desc="replay", unit="point", disable=None, file=sys.stderr)  # a bar on a terminal only
     if workers == 1:
         results = []
@@ -253,13 +254,13 @@ def _adopt(cell: CellModel) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _replay_points(program: Program, robot: Robot, task: Task, step: float, clearance: float, chunk: list[int],
+def _replay_points(program: Program, robot: Robot, geometry: LiftGeometry, step: float, chunk: list[int],
                    cell: CellModel | None = None) -> list[PointReport]:  # fmt: skip
     """Replay the admissible points ``chunk`` (contiguous in the program's admissible points) of
     ``program`` in ``cell`` (default: the worker's); the retreat home follows the program's last
     admissible point."""
     cell = cell or _WORKER_CELL
-    replayer = Replayer(cell, robot, LiftGeometry.from_task(task), step)
+    replayer = Replayer(cell, robot, geometry, step)
     earlier = [i for i in range(chunk[0]) if program.points[i].admissible]
     replayer.restore_tubes()
     for i in earlier:  # taken already

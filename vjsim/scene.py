@@ -36,6 +36,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .errors import InputError
 from .mjcf import BODIES, mounting_height, robot_spec
 from .robots import Robot
 from .task import Task
@@ -311,13 +312,13 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         floor = min(-0.4, float(task.T_base_box[2, 3]) - task.scene.tube_height - 0.05)
         ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, floor], size=[4, 4, 0.1], rgba=[0.32, 0.34, 0.38, 1], group=2)
         ground.contype = ground.conaffinity = 0
-    model = spec.compile()
+    model = _compile(spec, task)
     mounted = _mounted_inside(model, robot)
     for body in mounted:
         for gripper in GRIPPER_BODIES:
             spec.add_exclude(bodyname1=body, bodyname2=gripper)
     if mounted:
-        model = spec.compile()
+        model = _compile(spec, task)
 
     def geom_id(name):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
@@ -385,6 +386,14 @@ def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
         chain.append(ChainBody(moving.index(parent) if parent in moving else -1, data.xpos[parent].copy(), data.xmat[parent].reshape(3, 3).copy(),
                                model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _radius(model, b)))  # fmt: skip
     return tuple(chain)
+
+
+def _compile(spec: mujoco.MjSpec, task: Task) -> mujoco.MjModel:
+    """The compiled cell; InputError naming the task where MuJoCo cannot build what it describes."""
+    try:
+        return spec.compile()
+    except ValueError as error:
+        raise InputError(f"MuJoCo cannot build this cell: {str(error).strip().splitlines()[0]}", source=task.source, key="scene") from None
 
 
 def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
