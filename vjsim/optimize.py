@@ -31,10 +31,12 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from .geometry import TWO_PI, wrap_angle
 from .lift import MAX_SAMPLE_STEP, LiftGeometry, LiftResult, check_lifts, solve_samples
@@ -42,6 +44,7 @@ from .objective import DIFFERENCE_STEP, finger_cost, lift_derivatives, sample_co
 from .robots import Robot
 
 _BLOCK = 2048  # lifts per evaluation block: keeps temporaries small and reused
+SHARE = 4096  # most points one thread optimises at a time
 
 
 @dataclass(frozen=True)
@@ -397,16 +400,20 @@ def optimize_grid(robot: Robot, geometry: LiftGeometry, config: int | None, alph
 
 
 def _in_parallel(robot, geometry, config, alpha_taught, options: OptimizerOptions, points: np.ndarray) -> GridSolution:
-    """:func:`optimize_config` on ``options.workers`` threads, each taking a contiguous share of the points.
+    """:func:`optimize_config` on ``options.workers`` threads, each taking contiguous shares of the points
+    (at most :data:`SHARE` points each, so that a large grid reports its progress on a terminal).
 
     Points are independent and every operation is elementwise per point, so the result does not
     depend on the split; numpy releases the GIL inside its loops, which is where the time goes.
     """
-    shares = [share for share in np.array_split(points, max(1, min(options.workers, len(points) // 64))) if share.size]
+    count = max(1, min(options.workers, len(points) // 64), -(-len(points) // SHARE))
+    shares = [share for share in np.array_split(points, count) if share.size]
     if len(shares) == 1:
         return optimize_config(robot, geometry, config, alpha_taught, options, points)
-    with ThreadPoolExecutor(len(shares)) as pool:
-        parts = list(pool.map(lambda share: optimize_config(robot, geometry, config, alpha_taught, options, share), shares))
+    with ThreadPoolExecutor(min(options.workers, len(shares))) as pool:
+        work = pool.map(lambda share: optimize_config(robot, geometry, config, alpha_taught, options, share), shares)
+        bar = tqdm(work, total=len(shares), desc=f"optimise (slot {config})", unit="share", disable=True if len(shares) < 4 else None, leave=False, file=sys.stderr)
+        parts = list(bar)
     return GridSolution(
         np.concatenate([p.config for p in parts]),
         np.concatenate([p.alpha0 for p in parts]),
