@@ -10,6 +10,20 @@ from vjsim.mjcf import model_path, robot_mjcf, robot_spec
 from vjsim.urdf import chain_fk, read_macro
 
 
+def _assert_site_is_fk(model, robot, samples: int = 300):
+    """The model's joint ranges are the robot's limits and its attachment_site is Robot.fk within 1e-9 over random q."""
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
+    joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
+    assert np.array_equal(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1))
+    for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, size=(samples, 6)):
+        data.qpos[model.jnt_qposadr[joints]] = q
+        mujoco.mj_kinematics(model, data)
+        T = robot.fk(q)
+        assert np.abs(data.site_xpos[site] - T[:3, 3]).max() < 1e-9
+        assert np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max() < 1e-9
+
+
 @pytest.mark.parametrize("name", vjsim.robot_names())
 def test_shipped_file_is_the_generated_model(name):
     assert model_path(name).read_text() == robot_mjcf(vjsim.load_robot(name))
@@ -19,17 +33,8 @@ def test_shipped_file_is_the_generated_model(name):
 def test_attachment_site_equals_fk_and_ranges_equal_limits(name):
     robot = vjsim.load_robot(name)
     model = mujoco.MjModel.from_xml_path(str(model_path(name)))
-    data = mujoco.MjData(model)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
-    joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
-    assert np.array_equal(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1))
+    _assert_site_is_fk(model, robot)
     assert [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(model.nu)] == [f"joint_{j}" for j in range(1, 7)]
-    for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, size=(300, 6)):
-        data.qpos[model.jnt_qposadr[joints]] = q
-        mujoco.mj_kinematics(model, data)
-        T = robot.fk(q)
-        assert np.abs(data.site_xpos[site] - T[:3, 3]).max() < 1e-9
-        assert np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max() < 1e-9
 
 
 @pytest.mark.parametrize("name", vjsim.robot_names())
@@ -68,17 +73,8 @@ def test_urdf_chain_is_the_opw_arm(name):
 def test_mesh_model_site_equals_fk(name):
     robot = vjsim.load_robot(name)
     model = robot_spec(robot).compile()
-    data = mujoco.MjData(model)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
-    joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
-    assert np.array_equal(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1))
+    _assert_site_is_fk(model, robot)
     assert sum(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH) > 14  # a collision mesh (or its parts) and a visual per body
-    for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, size=(300, 6)):
-        data.qpos[model.jnt_qposadr[joints]] = q
-        mujoco.mj_kinematics(model, data)
-        T = robot.fk(q)
-        assert np.abs(data.site_xpos[site] - T[:3, 3]).max() < 1e-9
-        assert np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max() < 1e-9
 
 
 @pytest.mark.parametrize("name", MESH_ROBOTS)
@@ -146,10 +142,5 @@ def test_written_mesh_model_opens_without_rtb_data(tmp_path):
     built = robot_spec(robot).compile()
     assert written.ngeom == built.ngeom and written.nmesh == built.nmesh
     assert all(p.suffix == ".stl" for p in (tmp_path / "kr6r700sixx_meshes").iterdir())
-    data = mujoco.MjData(written)
-    site = mujoco.mj_name2id(written, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
-    for q in np.random.default_rng(6).uniform(robot.lower, robot.upper, size=(50, 6)):
-        data.qpos[:6] = q
-        mujoco.mj_kinematics(written, data)
-        assert np.abs(data.site_xpos[site] - robot.fk(q)[:3, 3]).max() < 1e-9
+    _assert_site_is_fk(written, robot, samples=50)
     assert np.allclose(np.sort(written.mesh_vertnum), np.sort(built.mesh_vertnum))
