@@ -10,18 +10,19 @@ from vjsim.mjcf import model_path, robot_mjcf, robot_spec
 from vjsim.urdf import chain_fk, read_macro
 
 
-def _assert_site_is_fk(model, robot, samples: int = 300):
-    """The model's joint ranges are the robot's limits and its attachment_site is Robot.fk within 1e-9 over random q."""
+def _assert_site_is_fk(model, robot, samples: int = 300, tolerance: float = 1e-9):
+    """The model's joint ranges are the robot's limits and its attachment_site is Robot.fk within
+    ``tolerance`` (m, and rotation matrix entries) over random q."""
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
     joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
-    assert np.array_equal(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1))
+    assert np.allclose(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1), rtol=0, atol=tolerance)
     for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, size=(samples, 6)):
         data.qpos[model.jnt_qposadr[joints]] = q
         mujoco.mj_kinematics(model, data)
         T = robot.fk(q)
-        assert np.abs(data.site_xpos[site] - T[:3, 3]).max() < 1e-9
-        assert np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max() < 1e-9
+        assert np.abs(data.site_xpos[site] - T[:3, 3]).max() < tolerance
+        assert np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max() < tolerance
 
 
 @pytest.mark.parametrize("name", vjsim.robot_names())
@@ -142,5 +143,5 @@ def test_written_mesh_model_opens_without_rtb_data(tmp_path):
     built = robot_spec(robot).compile()
     assert written.ngeom == built.ngeom and written.nmesh == built.nmesh
     assert all(p.suffix == ".stl" for p in (tmp_path / "kr6r700sixx_meshes").iterdir())
-    _assert_site_is_fk(written, robot, samples=50)
+    _assert_site_is_fk(written, robot, samples=50, tolerance=1e-5)  # MjSpec.to_xml writes 6 significant digits
     assert np.allclose(np.sort(written.mesh_vertnum), np.sort(built.mesh_vertnum))

@@ -226,7 +226,9 @@ def mounting_height(robot: Robot) -> float:
 def write_mesh_model(robot: Robot, folder: Path) -> list[Path]:
     """Write the mesh model of a robot with a description as ``folder/NAME.xml`` with its meshes
     beside it in ``folder/NAME_meshes/`` (STL: the collision parts and the visual meshes), so that
-    viewers without rtb-data open it (``python -m mujoco.viewer --mjcf folder/NAME.xml``)."""
+    viewers without rtb-data open it (``python -m mujoco.viewer --mjcf folder/NAME.xml``). MuJoCo's
+    XML writer keeps 6 significant digits (joint ranges, frames within ~1e-5): the file is for
+    viewing; vjsim itself builds the model from the URDF at full precision."""
     import trimesh
 
     spec = mesh_spec(robot)
