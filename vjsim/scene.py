@@ -107,8 +107,7 @@ class CellModel:
         pos, rot = self.body_poses(q, opening)
         radius = np.array([link.radius for link in self.chain])
         if holding:
-            tube_pos = T_tcp[:, :3, 3] + 0.5 * self.task.scene.tube_height * T_tcp[:, :3, 2]  # as tube_poses, axis along the tool z
-            pos = np.concatenate([pos, tube_pos[:, None]], axis=1)
+            pos = np.concatenate([pos, self.tube_centres(T_tcp)[:, None]], axis=1)
             rot = np.concatenate([rot, T_tcp[:, None, :3, :3]], axis=1)
             radius = np.append(radius, self.tube_radius)
         chord = np.linalg.norm(np.diff(rot, axis=0), axis=(-2, -1)) / np.sqrt(2.0)
@@ -131,11 +130,14 @@ class CellModel:
         body = int(self.model.geom_bodyid[geom])
         return self.geom_name(geom) if body == 0 else mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
 
+    def tube_centres(self, T_base_tcp: np.ndarray) -> np.ndarray:
+        """Centres ``(..., 3)`` of a tube held with its top at the TCP (its axis along the tool z) for TCP poses ``(..., 4, 4)``."""
+        return T_base_tcp[..., :3, 3] + 0.5 * self.task.scene.tube_height * T_base_tcp[..., :3, 2]
+
     def tube_poses(self, T_base_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions ``(..., 3)`` and quaternions (w, x, y, z) ``(..., 4)`` of a tube held with its top
-        at the TCP (its axis along the tool z axis) for TCP poses ``(..., 4, 4)``."""
-        half = 0.5 * self.task.scene.tube_height
-        return T_base_tcp[..., :3, 3] + half * T_base_tcp[..., :3, 2], _quat(T_base_tcp[..., :3, :3])
+        """Centres ``(..., 3)`` and quaternions (w, x, y, z) ``(..., 4)`` of the held tube (its frame
+        is the TCP's) for TCP poses ``(..., 4, 4)``."""
+        return self.tube_centres(T_base_tcp), _quat(T_base_tcp[..., :3, :3])
 
 
 def _matrix(quat: np.ndarray) -> np.ndarray:
