@@ -45,7 +45,7 @@ class Failure:
 @dataclass
 class MotionSummary:
     """Per motion of a point: its name, samples, and the largest body-point displacement between
-    two samples that the replay checked [m] (the bound of :meth:`vjsim.cycle.CyclePlanner.displacement`)."""
+    two samples that the replay checked [m] (the bound of :meth:`vjsim.scene.CellModel.travel`)."""
 
     name: str
     steps: int

@@ -238,7 +238,6 @@ def _print_render(stats, backend: str, out) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-
     from .gl import select_backend
 
     backend = select_backend(args.gl)  # before anything imports mujoco

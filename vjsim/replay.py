@@ -83,7 +83,7 @@ class Replayer:
         self.planner = CyclePlanner(cell.task, robot, geometry, step, cell.reach)
         self.step = step
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
-        self.clearance = float(cell.model.geom_margin[cell.tube_geoms[0]]) if len(cell.tube_geoms) else cell.task.scene.clearance
+        self.clearance = cell.clearance
         self.carried = {int(g) for g in cell.carried_geoms}
 
     def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray]:

@@ -62,7 +62,8 @@ class CellModel:
     (links, gripper, held tube), so that a joint step Δq moves no point more than Σ|Δq_j|·reach_j;
     ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``chain`` the
     arm's and gripper's moving bodies, parents first, and ``tube_radius`` [m] the held tube's
-    farthest point from its centre (for :meth:`travel`).
+    farthest point from its centre (for :meth:`travel`); ``clearance`` [m] the margin every
+    collider carries (MuJoCo reports each pair closer than it).
     """
 
     model: mujoco.MjModel
@@ -81,6 +82,7 @@ class CellModel:
     floor_geom: int
     chain: tuple[ChainBody, ...]
     tube_radius: float
+    clearance: float
 
     def body_poses(self, q: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World poses of the arm's and gripper's moving bodies (:attr:`chain`'s order) for joint
@@ -350,6 +352,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         floor_geom=geom_id("box_floor"),
         chain=_chain(model, carried_body),
         tube_radius=float(np.hypot(sc.tube_height / 2, sc.tube_radius)),
+        clearance=clearance,
     )
 
 
