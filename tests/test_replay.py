@@ -9,7 +9,7 @@ from cells import kr6_cell
 
 from vjsim.lift import LiftGeometry
 from vjsim.pipeline import build_program, optimize_task
-from vjsim.replay import Replayer, _replay_points, replay_program
+from vjsim.replay import LOOKAHEAD, Replayer, _replay_points, replay_program
 from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
@@ -48,12 +48,14 @@ def _with(text: str, table: str) -> str:
     return text + table
 
 
-def test_clean_program_passes_with_every_step_within_a_millimetre(clean):
+def test_clean_program_passes_with_measured_samples_at_most_a_stride_apart(clean):
     replay = replay_program(clean, KR6)
     assert replay.passed, _failures(replay)
     for point in replay.points:
         assert [m.name for m in point.motions] == ["approach", "descend", "grip", "lift", "place", "release"] + (["retreat"] if point is replay.points[-1] else [])
-        assert all(0.0 < m.max_step <= 1e-3 for m in point.motions if m.name not in ("grip", "release")), point.motions
+        assert all(0.0 < m.max_step <= 1e-3 + LOOKAHEAD["PTP"] for m in point.motions), point.motions
+        assert all(m.max_step <= 1e-3 + LOOKAHEAD["LIN"] for m in point.motions if m.name in ("descend", "lift")), point.motions
+        assert max(m.max_step for m in point.motions if m.name in ("approach", "place")) > 4e-3  # far from everything, the samples spread out
         assert sum(m.steps for m in point.motions) == point.steps
     assert replay.steps == sum(p.steps for p in replay.points)
 
@@ -301,3 +303,27 @@ def test_box_moved_into_the_robot_base_overlaps_it():
     inside = dataclasses.replace(task, box_xyz=(-0.05, -0.05, 0.1))
     overlaps = build_cell(inside, KR6, visuals=False, pool=1).static_overlaps()
     assert {(a, b) for a, b, _ in overlaps} == {("box", "base_link"), ("box", "pedestal")} and all(d < -0.01 for *_, d in overlaps)
+
+
+PLATE = "[[scene.obstacle]]\nxyz = [293.0, 204.0, 124.0]\nsize = [40.0, 0.5, 40.0]\n"  # 0.5 mm thin, across the drop-off PTPs
+
+
+@pytest.mark.parametrize("case", ["plate", "fingers", "held tube"])
+def test_samples_spread_by_distance_find_what_samples_a_step_apart_find(clean, case):
+    """The proof measures samples as far apart as their distances allow (up to the step plus the
+    lookahead); where a thin plate, a neighbour or the held tube's neighbours come near, it must
+    find the failures of a replay at a fixed step (a cell whose margin is the clearance), at the same
+    points, motions and bodies, from far fewer samples."""
+    if case == "plate":
+        program, task = clean, parse_task_text(_with(CELL, PLATE), "plate.toml")
+    else:
+        program = _taught(TIGHT, "tight.toml") if case == "fingers" else _program(SHORT).program
+        task = program.task
+    spread = replay_program(program, KR6, task=task)
+    fixed = replay_program(program, KR6, task=task, cell=build_cell(task, KR6, visuals=False))
+    assert _failures(spread) == _failures(fixed) and _bodies(spread) == _bodies(fixed)
+    assert any(f.check == "collision" for p in spread.points for f in p.failures)
+    assert spread.steps * (1.5 if case == "fingers" else 3) < fixed.steps  # (the fingers rub a neighbour on most of their way: there it measures at the step)
+    if case == "plate":
+        assert ("collision", "place") in {(f.check, f.motion) for p in spread.points for f in p.failures}
+        assert any("obstacle_0" in b for b in _bodies(spread, "collision", "place"))

@@ -109,9 +109,11 @@ class Proximity:
 
 @dataclass
 class MotionRecord:
-    """What the replay measured along one trajectory: the model's TCP ``(n, 3)``, ``(n, 3, 3)``,
-    the pairs within the clearance, the clearance [m], the joint ranges ``(6, 2)`` [rad], the
-    per-step displacement bound ``(n − 1,)`` [m], the robot and the task's [motion]."""
+    """What the replay measured along one trajectory of n samples, at the m samples ``measured``
+    ``(m,)`` (indices into it) that it posed in MuJoCo: the model's TCP ``(m, 3)``, ``(m, 3, 3)``,
+    the pairs within the clearance (by sample index), the clearance [m], the joint ranges
+    ``(6, 2)`` [rad], the travel bound between consecutive measured samples ``(m − 1,)`` [m], the
+    robot and the task's [motion]."""
 
     trajectory: Trajectory
     tcp_pos: np.ndarray
@@ -122,6 +124,7 @@ class MotionRecord:
     displacement: np.ndarray
     robot: Robot
     motion: Motion
+    measured: np.ndarray
 
     @cached_property
     def joint_rates(self) -> tuple[np.ndarray, np.ndarray]:
@@ -281,16 +284,16 @@ def _proximity(record: MotionRecord, report: PointReport, deep: bool) -> None:
                         f"{pair[0]} and {pair[1]} {d * 1e3:.2f} mm apart, clearance {record.clearance * 1e3:.2f} mm", pair)  # fmt: skip
 
 
-@check("tcp_error", "the model's TCP site on the commanded pose at every sample (the MuJoCo model agrees with the kinematics)")
+@check("tcp_error", "the model's TCP site on the commanded pose at every sample measured (the MuJoCo model agrees with the kinematics)")
 def tcp_error(record: MotionRecord, report: PointReport) -> None:
-    t = record.trajectory
-    dp = np.linalg.norm(record.tcp_pos - t.T_tcp[:, :3, 3], axis=-1)
-    dr = rotation_angle_between(record.tcp_rot, t.T_tcp[:, :3, :3])
-    reachable = np.ones(len(dp), dtype=bool) if t.v is None else t.v == 0.0  # the rest is out_of_reach's
+    t, at = record.trajectory, record.measured
+    dp = np.linalg.norm(record.tcp_pos - t.T_tcp[at, :3, 3], axis=-1)
+    dr = rotation_angle_between(record.tcp_rot, t.T_tcp[at, :3, :3])
+    reachable = np.ones(len(dp), dtype=bool) if t.v is None else t.v[at] == 0.0  # the rest is out_of_reach's
     off = np.flatnonzero(((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE)) & reachable)
     if off.size:
         i = off[0]
-        report.fail("tcp_error", t.motion, off, f"tcp {dp[i] * 1e3:.4f} mm and {np.degrees(dr[i]):.5f} deg from the commanded pose")
+        report.fail("tcp_error", t.motion, at[off], f"tcp {dp[i] * 1e3:.4f} mm and {np.degrees(dr[i]):.5f} deg from the commanded pose")
 
 
 # -- per point -------------------------------------------------------------------------------

@@ -87,7 +87,7 @@ def _print_validate(outcome, seconds: float) -> None:
     summary = outcome.report["summary"]
     verdict = "PASSED" if outcome.replay.passed else "FAILED"
     print(f"validation {verdict}: {summary['passed']} of {summary['points']} points passed, {summary['failed']} failed, {summary['not_admissible']} not admissible; "
-          f"{summary['steps']} steps at {summary['step_mm']:g} mm")  # fmt: skip
+          f"{summary['steps']} samples measured, step {summary['step_mm']:g} mm")  # fmt: skip
     print(f"  cycle time: {summary['cycle_time']:.1f} s for the {summary['points'] - summary['not_admissible']} tubes replayed")
     failed = {check: count for check, count in summary["failures"].items() if count}
     if failed:
@@ -466,7 +466,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ("placement", f"box moved {placement.after.move * 1e3:.0f} mm within [box.search] ({placement.seconds:.1f} s, placement/)"),
         ("admissible, taught alpha", f"{program.admissible_before} of {n}"),
         ("admissible, optimised", f"{program.admissible} of {n} (optimiser {optimized.seconds:.2f} s)"),
-        ("MuJoCo validation", f"{summary['passed']} of {n} points passed, {summary['steps']} steps at 1 mm ({t_validate:.1f} s); "
+        ("MuJoCo validation", f"{summary['passed']} of {n} points passed, {summary['steps']} samples measured ({t_validate:.1f} s); "
                               f"not admissible: {summary['failures']['not_admissible']}; failed in the replay: "
                               + (", ".join(f"{check} {count}" for check, count in summary["failures"].items() if count and check != "not_admissible") or "none")),
         ("cycle time", f"{summary['cycle_time']:.1f} s ({summary['cycle_time'] / 60:.1f} min) to unload the {n - summary['not_admissible']} admissible tubes "
@@ -521,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--task", help="validate in this task's cell (same robot, tool, box and lift; the report lists what else differs)")
     validate.add_argument("--report", help="report file (default: report.json next to the program)")
     validate.add_argument("--junit", help="JUnit XML file (default: junit.xml next to the program)")
-    validate.add_argument("--step-mm", type=float, default=1.0, help="largest travel of any body point between two checked samples, mm (default 1)")
+    validate.add_argument("--step-mm", type=float, default=1.0, help="the proof's step, mm (default 1): near other bodies, checked samples lie at most this far apart")
     validate.add_argument("--workers", type=int, metavar="N", help="processes sharing the replay (default: one per core, for 100+ points each)")
     validate.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's scene.clearance, 1)")
     validate.add_argument("--no-plots", action="store_true", help="skip cycle_time.png (written next to the report)")
@@ -576,7 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--no-video", action="store_true", help="skip the video")
-    run.add_argument("--step-mm", type=float, default=1.0, help="largest travel of any body point between two checked samples, mm (default 1)")
+    run.add_argument("--step-mm", type=float, default=1.0, help="the proof's step, mm (default 1): near other bodies, checked samples lie at most this far apart")
     run.add_argument("--workers", type=int, metavar="N", help="processes sharing the replay (default: one per core, for 100+ points each)")
     run.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's)")
     _add_video_options(run)

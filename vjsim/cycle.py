@@ -90,13 +90,15 @@ class CyclePlanner:
     """Builds the trajectories of a task's unload cycle.
 
     ``robot`` the task's robot, ``step`` the largest displacement of any body point between two
-    samples [m], ``reach`` ``(6,)`` [m] each joint's reach (:attr:`vjsim.scene.CellModel.reach`).
+    samples [m] (``ptp_step`` in PTP motions, default the same), ``reach`` ``(6,)`` [m] each
+    joint's reach (:attr:`vjsim.scene.CellModel.reach`).
     """
 
-    def __init__(self, task: Task, robot: Robot, geometry: LiftGeometry, step: float, reach: np.ndarray):
+    def __init__(self, task: Task, robot: Robot, geometry: LiftGeometry, step: float, reach: np.ndarray, ptp_step: float | None = None):
         self.task = task
         self.robot = robot
         self.step = step
+        self.ptp_step = step if ptp_step is None else ptp_step
         self.reach = np.asarray(reach, dtype=float)
         self.geometry = geometry
         self.T_flange_tcp = task.T_flange_tcp
@@ -113,7 +115,7 @@ class CyclePlanner:
             T = self.robot.fk(q) @ self.T_flange_tcp
             return Trajectory(motion, "PTP", q, T, np.diff(s) * profile.duration, holding, np.full(len(s), opening), s=s, resample=at, duration=profile.duration)
 
-        return at(_even(profile, max(int(np.ceil(np.abs(delta) @ self.reach / self.step)), 1)))
+        return at(_even(profile, max(int(np.ceil(np.abs(delta) @ self.reach / self.ptp_step)), 1)))
 
     def fingers(self, motion: str, q: np.ndarray, T_tcp: np.ndarray, start: float, end: float, seat: float | None) -> Trajectory:
         """The fingers opening or closing from ``start`` to ``end`` [m] in the gripper's time with the

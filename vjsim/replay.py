@@ -1,20 +1,27 @@
-"""Step-by-step replay of a program in the MuJoCo cell, with the checks that prove it.
+"""Replay of a program in the MuJoCo cell, with the checks that prove it.
 
 The motions are those of :mod:`vjsim.cycle` (approach, descend, grip, lift, place, release,
-retreat), sampled so that no body point moves more than ``step`` between two samples. At every
-sample the replay poses the arm, the fingers and the held tube, runs MuJoCo's kinematics and
-collision detection, and keeps the model's TCP and every pair of bodies closer than the
-clearance (every collision geom carries it as its margin). The registered checks of
-:mod:`vjsim.checks` then judge each motion and point. Points the optimiser could not make
-admissible fail as ``not_admissible`` and are not run.
+retreat), sampled so that no body point moves more than the *stride* between two samples (the
+step plus the motion kind's :data:`LOOKAHEAD`; :meth:`Replayer.sampled`, by the bound of
+:meth:`~vjsim.scene.CellModel.travel`). The joint checks read every sample. MuJoCo poses only as
+many of them as the distances require (:meth:`Replayer.measure`): at a measured sample the
+replay poses the arm, the fingers and the held tube, runs MuJoCo's kinematics and collision
+detection, and keeps the model's TCP, every pair closer than the clearance, and the nearest
+distance of a moving body to a fixed one and to another moving one. Every collider carries the
+clearance plus the lookahead as its margin, so every pair not reported is at least that far
+apart. The registered checks of :mod:`vjsim.checks` then judge each motion and point. Points the
+optimiser could not make admissible fail as ``not_admissible`` and are not run.
 
-Why the clearance and the step together prove that nothing passes through between samples:
-between two samples every point of a moving body travels at most ``step`` (the bound of
-:meth:`~vjsim.scene.CellModel.travel`, enforced by :meth:`Replayer.sampled`), so at any instant it is within ``step``/2 of
-where it was at the nearer sample. Two bodies that both keep at least the clearance at every
-sample can therefore meet in between only if the clearance is below ``step``/2 (one body still)
-or ``step`` (both moving, as for the arm's own links). The defaults, clearance = step = 1 mm,
-satisfy both; :func:`replay_program` refuses a clearance below the step.
+Why nothing passes through between two measured samples a and b: every body point travels at most
+Λ between them (the sum of the steps' bounds), so at any instant it is within x of where it was at
+a and Λ − x of where it is at b. A pair of which one body moves, at distances d_a and d_b, is then
+at least max(d_a − x, d_b − Λ + x) ≥ (d_a + d_b − Λ)/2 apart; a pair of moving bodies at least
+(d_a + d_b)/2 − Λ. The replay measures b as far on as keeps both at least the *reserve*,
+clearance − step (:meth:`Replayer._bound`), and at most the step on where they are closer
+than that allows (where a pair is within the clearance already, which is a failure); with the
+defaults, clearance = step = 1 mm, the reserve is 0: nothing touches in between. Without a
+lookahead (a cell whose margin is the clearance) every sample is measured, at most a step apart:
+the same guarantee, at many more samples. :func:`replay_program` refuses a clearance below the step.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import multiprocessing
 import os
 import signal
 import sys
+from bisect import bisect_right
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -53,6 +61,10 @@ MIN_STEP = 1e-5  # [m] the finest sampling accepted
 CHUNKS_PER_WORKER = 4
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
+# [m] by motion kind, how much farther than the clearance MuJoCo's margin sees: measured samples lie up
+# to the step plus this apart. Far in free space (PTP); short among the tubes (LIN, gripper), where
+# every tube within the margin is a pair for MuJoCo's narrow phase, and the distances are short anyway.
+LOOKAHEAD = {"PTP": 8e-3, "LIN": 0.002, "GRIPPER": 0.002}
 
 
 @dataclass
@@ -72,15 +84,46 @@ class Replay:
         return all(p.passed for p in self.points)
 
 
+@dataclass
+class Sample:
+    """What MuJoCo measured at one sample: the TCP ``(3,)`` [m] and ``(9,)``, the pairs closer than
+    the clearance with their distances [m], and the nearest distances [m] (capped at the margin)
+    of a moving body to a fixed one and of two moving bodies; ``seated``: the held tube still on
+    (or just above) the floor it stood on (that pair is let be)."""
+
+    tcp_pos: np.ndarray
+    tcp_rot: np.ndarray
+    close: list[tuple[tuple[str, str], float]]
+    to_fixed: float
+    to_moving: float
+    seated: bool
+
+
 class Replayer:
-    """Runs trajectories through the MuJoCo cell and checks every step."""
+    """Runs trajectories through the MuJoCo cell and checks them, measuring only as densely as the
+    distances require (the module's proof)."""
 
     def __init__(self, cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float):
-        self.planner = CyclePlanner(cell.task, robot, geometry, step, cell.reach)
         self.robot = robot
         self.step = step
         self.standing = np.ones(cell.task.n_points, dtype=bool)
+        self.lookahead = max(LOOKAHEAD.values())
         self._adopt(cell)
+        strides = {kind: self._margin(lookahead) - self.reserve for kind, lookahead in LOOKAHEAD.items()}
+        self.planner = CyclePlanner(cell.task, robot, geometry, min(strides["LIN"], strides["GRIPPER"]), cell.reach, ptp_step=strides["PTP"])
+
+    def look(self, lookahead: float) -> None:
+        """MuJoCo's margin from now on: the clearance plus ``lookahead`` [m] (at most the cell's), and
+        with it the stride [m], the longest travel between measured samples (nothing within the
+        margin at either end)."""
+        self.lookahead = lookahead
+        self.margin = self._margin(lookahead)
+        self.model.geom_margin[self.colliders] = self.margin
+        self.stride = self.margin - self.reserve
+
+    def _margin(self, lookahead: float) -> float:
+        """MuJoCo's margin [m] for ``lookahead`` [m]: the clearance plus it, at most the cell's."""
+        return min(self.clearance + lookahead, self.cell.margin)
 
     def _adopt(self, cell: CellModel) -> None:
         """Replay in ``cell`` from now on (a new cell has a larger tube pool)."""
@@ -89,24 +132,38 @@ class Replayer:
         self.data = mujoco.MjData(cell.model)
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
         self.clearance = cell.clearance
+        self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
+        self.colliders = np.flatnonzero(cell.model.geom_margin > 0)
+        self.look(self.lookahead)
+        self.moving = (cell.model.body_weldid[cell.model.geom_bodyid] > 0).tolist()  # per geom: of a moving body
         self.carried = {int(g) for g in cell.carried_geoms}
+        self.slices = cell.qpos_slices
         self.slot_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
         self.slot_tube = np.full(len(cell.slot_geoms), -1)
         self.data.mocap_pos[cell.slot_mocap] = cell.slot_park
         self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
     def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray, np.ndarray]:
-        """``t`` resampled until no body point travels more than the step between two samples, that
+        """``t`` resampled until no body point travels more than the stride between two samples, that
         travel per step ``(n − 1,)`` [m] (:meth:`vjsim.scene.CellModel.travel`), and the grid points
-        ``(P,)`` whose standing tube it comes near (:meth:`vjsim.scene.CellModel.tubes_near`)."""
+        ``(P,)`` whose standing tube it comes within the margin of, anywhere between those samples
+        (:meth:`vjsim.scene.CellModel.tubes_near` at the margin plus the stride)."""
+        t, poses, travel = self._resampled(t, self.stride)
+        return t, travel, self.cell.tubes_near(*poses, within=self.margin + self.stride)
+
+    def _resampled(self, t: Trajectory, bound: float, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
+        """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
+        step travels more than ``bound`` [m]; its :meth:`~vjsim.scene.CellModel.motion_poses` and travel."""
+        if parts is not None:
+            t = t.refined(parts)
         for _ in range(MAX_REFINE):
             poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
             travel = self.cell.travel(*poses)
-            parts = np.ceil(travel / self.step * (1 - 1e-9)).astype(int)
+            parts = np.ceil(travel / bound * (1 - 1e-9)).astype(int)
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
-        return t, travel, self.cell.tubes_near(*poses)
+        return t, poses, travel
 
     def place_tubes(self, near: np.ndarray) -> None:
         """Fill the tube slots with the standing tubes of ``near`` ``(P,)`` bool (the pool grows where
@@ -124,43 +181,97 @@ class Replayer:
         self.model.body_contype[cell.slot_bodies[n:]] = self.model.body_conaffinity[cell.slot_bodies[n:]] = 0
 
     def measure(self, t: Trajectory, travel: np.ndarray, near: np.ndarray) -> MotionRecord:
-        """Pose every sample of ``t`` in MuJoCo, with the standing tubes ``near`` it in the tube slots;
-        the TCP and the pairs within the clearance."""
+        """Pose samples of ``t`` in MuJoCo, with the standing tubes ``near`` it in the tube slots,
+        until consecutive measured samples are close enough for their distances (:meth:`_bound`),
+        refining ``t`` where they are not; the TCP and the pairs within the clearance there."""
         self.place_tubes(near)
-        m, d, cell = self.model, self.data, self.cell
-        n = len(t.q)
-        arm, fingers, carried = cell.qpos_slices
-        site_pos, site_mat = d.site_xpos[cell.tcp_site], d.site_xmat[cell.tcp_site]
-        tcp_pos, tcp_rot = np.empty((n, 3)), np.empty((n, 9))
+        measured: dict[float, Sample] = {}  # by the sample's fraction s of the motion (refining keeps the samples it has)
+        for attempt in range(MAX_REFINE + 1):
+            chosen, parts = self._walk(t, travel, measured)
+            if parts.max(initial=1) <= 1 or attempt == MAX_REFINE:
+                break
+            if attempt == MAX_REFINE - 1:  # the last refinement: to the step, as if no distance were known
+                parts = np.where(parts > 1, np.ceil(travel / self.step * (1 - 1e-9)).astype(int), 1)
+            t, _, travel = self._resampled(t, self.stride, np.maximum(parts, 1))
+        samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
-        rows = np.repeat(d.qpos[None], n, axis=0)  # every sample's qpos, written in one call per step
-        rows[:, arm], rows[:, fingers] = t.q, t.opening[:, None]
-        if t.holding:
-            rows[:, carried] = np.concatenate(cell.tube_poses(t.T_tcp), axis=-1)
-        else:
-            rows[:, carried.start : carried.start + 3] = PARK
-        qpos = d.qpos
-        kinematics, collision = mujoco.mj_kinematics, mujoco.mj_collision
-        for i in range(n):
-            qpos[:] = rows[i]
-            kinematics(m, d)
-            collision(m, d)
-            tcp_pos[i], tcp_rot[i] = site_pos, site_mat
-            if d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
-                self._near(d, t, i, proximity)
-        return MotionRecord(t, tcp_pos, tcp_rot.reshape(n, 3, 3), proximity, self.clearance, self.jnt_range, travel, self.robot, cell.task.motion)
+        for i, sample in zip(chosen, samples):
+            for pair, dist in sample.close:
+                proximity.add(pair, int(i), dist)
+        cum = np.concatenate([[0.0], np.cumsum(travel)])
+        return MotionRecord(t, np.array([x.tcp_pos for x in samples]), np.array([x.tcp_rot for x in samples]).reshape(-1, 3, 3), proximity, self.clearance,
+                            self.jnt_range, np.diff(cum[chosen]), self.robot, self.cell.task.motion, np.array(chosen))  # fmt: skip
 
-    def _near(self, d: mujoco.MjData, t: Trajectory, i: int, proximity: Proximity) -> None:
-        """Record the contacts of sample ``i`` closer than the clearance."""
-        cell = self.cell
-        contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
-        dist, geoms = contacts.dist[: d.ncon], contacts.geom[: d.ncon]
+    def _walk(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
+        """Measure samples of ``t`` from its first to its last, each as far on as the last one's
+        distances allow (:meth:`_bound`; ``measured`` keeps them, by s), and shorter where the far
+        end turns out closer; the samples measured in order, and how many parts each step ``(n − 1,)``
+        must be split into where even the next sample is too far."""
+        n, fractions = len(t.q), t.s.tolist()
+        cum = [0.0, *np.cumsum(travel).tolist()]  # (plain lists: this loop runs once per measured sample)
+        parts = np.ones(n - 1, dtype=int)
+        known = [k for k, s in enumerate(fractions) if s in measured]
+
+        def at(k: int) -> Sample:
+            sample = measured.get(fractions[k])
+            if sample is None:
+                sample = measured[fractions[k]] = self._sample(t, k)
+            return sample
+
+        i, here, chosen = 0, at(0), [0]
+        while i < n - 1:
+            j = max(i + 1, bisect_right(cum, cum[i] + max(self._bound(here, here), self.step)) - 1)
+            later = bisect_right(known, i)
+            j = min(j, n - 1, known[later] if later < len(known) else n - 1)
+            while True:
+                there = at(j)
+                span, reach = cum[j] - cum[i], max(self._bound(here, there), self.step)
+                if span <= reach * (1 + 1e-9):
+                    break
+                if j == i + 1:
+                    parts[i] = int(np.ceil(span / reach))
+                    break
+                j = max(i + 1, bisect_right(cum, cum[i] + reach) - 1)
+            chosen.append(j)
+            i, here = j, there
+        return chosen, parts
+
+    def _bound(self, a: Sample, b: Sample) -> float:
+        """How far [m] any body point may travel between two samples ``a``, ``b`` so that no pair comes
+        closer than the reserve in between: a pair with distances d_a, d_b at the ends, of which one
+        body moves, keeps (d_a + d_b − travel)/2; both moving, (d_a + d_b)/2 − travel. 0 where the
+        held tube is still seated (the next sample then lies within the step)."""
+        if a.seated or b.seated:
+            return 0.0
+        return min(a.to_fixed + b.to_fixed - 2 * self.reserve, (a.to_moving + b.to_moving) / 2 - self.reserve)
+
+    def _sample(self, t: Trajectory, i: int) -> Sample:
+        """Pose sample ``i`` of ``t`` in MuJoCo (the arm, the fingers and the held tube, or its park) and measure it."""
+        m, d, cell = self.model, self.data, self.cell
+        arm, fingers, carried = self.slices
+        d.qpos[arm], d.qpos[fingers] = t.q[i], t.opening[i]
+        if t.holding:
+            d.qpos[carried.start : carried.start + 3] = cell.tube_centres(t.T_tcp[i])
+            mujoco.mju_mat2Quat(d.qpos[carried.start + 3 : carried.stop], t.T_tcp[i, :3, :3].ravel())
+        else:
+            d.qpos[carried.start : carried.start + 3] = PARK
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
         seated = t.seat is not None and t.seat[i] <= self.clearance * (1 + 1e-6)
-        for k in np.flatnonzero(dist < self.clearance):
-            g1, g2 = int(geoms[k, 0]), int(geoms[k, 1])
-            if seated and {g1, g2} & self.carried and cell.floor_geom in (g1, g2):
-                continue  # the gripped tube still standing on (or just above) the floor it stood on
-            proximity.add((self._name(g1), self._name(g2)), i, float(dist[k]))
+        sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], self.margin, self.margin, seated)
+        if d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
+            contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
+            moving, carried, floor = self.moving, self.carried, cell.floor_geom
+            for dist, (g1, g2) in zip(contacts.dist[: d.ncon].tolist(), contacts.geom[: d.ncon].tolist()):  # (a few: plain Python is quicker than numpy)
+                if seated and floor in (g1, g2) and (g1 in carried or g2 in carried):
+                    continue  # the gripped tube still standing on (or just above) the floor it stood on
+                if moving[g1] and moving[g2]:
+                    sample.to_moving = min(sample.to_moving, dist)
+                else:
+                    sample.to_fixed = min(sample.to_fixed, dist)
+                if dist < self.clearance:
+                    sample.close.append(((self._name(g1), self._name(g2)), dist))
+        return sample
 
     def _name(self, geom: int) -> str:
         """The report's name of a geom's body (a standing tube by its grid point)."""
@@ -168,8 +279,9 @@ class Replayer:
         return self.cell.body_name(geom) if slot is None else self.cell.tube_name(self.slot_tube[slot])
 
     def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
-        """Measure a trajectory — resampled until no body point moves more than the step between two
-        samples — run every motion check and record its summary; returns its last joint values."""
+        """Measure a trajectory (:meth:`measure`), run every motion check and record its summary (the
+        samples measured in MuJoCo and the longest travel between two); returns its last joint values."""
+        self.look(LOOKAHEAD[trajectory.kind])
         record = self.measure(*self.sampled(trajectory))
         t = record.trajectory
         known = len(report.failures)
@@ -177,7 +289,7 @@ class Replayer:
             entry.run(record, report)
         for failure in report.failures[known:]:
             failure.time = t.time(failure.step)
-        n = len(t.q)
+        n = len(record.measured)
         report.steps += n
         report.motions.append(MotionSummary(t.motion, n, float(record.displacement.max(initial=0.0)), t.start, t.duration))
         return trajectory.q[-1]
@@ -225,7 +337,8 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         raise InputError(f"{clearance * 1e3:g} mm is less than the step ({step * 1e3:g} mm): bodies could pass through each other between samples",
                          source=task.source, key="scene.clearance")  # fmt: skip
     reports = [PointReport(point.index) for point in program.points]
-    cell = cell or build_cell(task, robot, visuals=False, clearance=clearance)
+    given = cell is not None
+    cell = cell or build_cell(task, robot, visuals=False, clearance=clearance, margin=clearance + max(LOOKAHEAD.values()))
     if reports:
         for c in cell_checks():
             c.run(program.task, cell, reports[0])
@@ -234,7 +347,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         if not point.admissible:
             CHECKS["not_admissible"].run(point, None, reports[i])
     if workers is None:
-        workers = 1 if cell is not None else max(1, min(os.cpu_count() or 1, len(admissible) // POINTS_PER_WORKER))
+        workers = 1 if given else max(1, min(os.cpu_count() or 1, len(admissible) // POINTS_PER_WORKER))
     workers = max(1, min(workers, len(admissible)))
     # several ranges per worker, taken as workers free up: the points' cycles differ in length
     chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), workers if workers == 1 else CHUNKS_PER_WORKER * workers) if chunk.size]

@@ -11,7 +11,7 @@ MuJoCo's broad phase does not loop over it for every body.
 The standing tubes are not geoms of their own: MuJoCo poses every geom at every call, so a box of
 10,000 tubes would cost ~0.2 ms a step whatever the arm does. Instead the cell holds a *pool* of
 tube slots (mocap bodies, one cylinder each), and the replay moves into them, motion by motion,
-the standing tubes that some collider of the moving bodies comes within the clearance of
+the standing tubes that some collider of the moving bodies comes within the margin of
 (:meth:`CellModel.tubes_near`, a conservative bound by bounding spheres); the other slots wait
 far below the cell. MuJoCo reports the same contacts as with every tube present, at a cost per
 step that does not grow with the box. For the film (``visuals``) the tubes are drawn as merged
@@ -34,8 +34,9 @@ Excluded by body pair, because they touch by design: adjacent links, the gripper
 the fingers on the housing, the carried tube in its fingers, and — only where the robot's flange
 lies inside its wrist, as the paper robot's at the wrist centre — the wrist links that the
 gripper touches with the wrist straight. Every collision geom carries
-the task's clearance as its MuJoCo ``margin``, so ``mj_collision`` reports every pair closer
-than the clearance with its distance. Visual geoms (group 2) never collide.
+the same MuJoCo ``margin`` (at least the task's clearance; the replay's looks further, to size its
+steps), so ``mj_collision`` reports every pair closer than the margin with its distance. Visual
+geoms (group 2) never collide.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ PARK = np.array([0.0, 0.0, -50.0])  # where the carried tube waits when nothing 
 SLOT_PARK = np.array([0.0, 0.0, -80.0])  # where the unused tube slots wait [m]
 POOL = 64  # tube slots of a new cell (the replay grows the pool where a motion needs more)
 TUBE_SEGMENTS = ((1000, 8), (4000, 6), (None, 4))  # sides of a drawn tube, by the box's tube count: a software rasteriser pays per triangle, and a large box's tubes are a few pixels wide
+SPHERE_PIECE = 2e-3  # [m] the smallest piece of a collider that gets a bounding sphere of its own
+SPHERE_PIECES = 16  # at most this many pieces along each axis of a collider
 STATIC_TOUCH = 1e-6  # [m] fixed objects may touch (the box on its table, the robot on its pedestal), not interpenetrate deeper
 TUBES_PER_MESH = 64  # drawn tubes merged into one mesh: few draw calls, and a small mesh to upload when one leaves
 TUBE_RGBA = np.array([0.75, 0.85, 0.95, 1.0])
@@ -80,8 +83,9 @@ class CellModel:
     (links, gripper, held tube), so that a joint step Δq moves no point more than Σ|Δq_j|·reach_j;
     ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``chain`` the
     arm's and gripper's moving bodies, parents first, and ``tube_radius`` [m] the held tube's
-    farthest point from its centre (for :meth:`travel`); ``clearance`` [m] the margin every
-    collider carries (MuJoCo reports each pair closer than it); ``meshes`` whether the robot is its
+    farthest point from its centre (for :meth:`travel`); ``clearance`` [m] the distance every pair
+    must keep; ``margin`` [m] (≥ the clearance) the MuJoCo margin every collider carries: MuJoCo
+    reports each pair closer than it, with its distance; ``meshes`` whether the robot is its
     mesh model (as built, for :meth:`with_pool`).
     """
 
@@ -106,11 +110,12 @@ class CellModel:
     chain: tuple[ChainBody, ...]
     tube_radius: float
     clearance: float
+    margin: float
     meshes: bool
 
     def with_pool(self, slots: int) -> CellModel:
         """The same cell, compiled anew with ``slots`` tube slots (no visuals)."""
-        return build_cell(self.task, self.robot, visuals=False, meshes=self.meshes, clearance=self.clearance, pool=slots)
+        return build_cell(self.task, self.robot, visuals=False, meshes=self.meshes, clearance=self.clearance, margin=self.margin, pool=slots)
 
     def body_poses(self, q: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World poses of the arm's and gripper's moving bodies (:attr:`chain`'s order) for joint
@@ -158,23 +163,25 @@ class CellModel:
     def _spheres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The colliders' bounding spheres: body (chain index, the held tube last) ``(K,)``, centre in
         the body ``(K, 3)`` [m] and radius ``(K,)`` [m]."""
-        body = [np.full(len(link.spheres), k) for k, link in enumerate(self.chain)] + [np.array([len(self.chain)])]
-        local = np.vstack([link.spheres[:, :3] for link in self.chain] + [np.zeros((1, 3))])
-        radius = np.concatenate([link.spheres[:, 3] for link in self.chain] + [[self.tube_radius]])
+        sc = self.task.scene
+        tube, tube_radius = box_spheres(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))
+        body = [np.full(len(link.spheres), k) for k, link in enumerate(self.chain)] + [np.full(len(tube), len(self.chain))]
+        local = np.vstack([link.spheres[:, :3] for link in self.chain] + [tube])
+        radius = np.concatenate([link.spheres[:, 3] for link in self.chain] + [tube_radius])
         return np.concatenate(body), local, radius
 
-    def tubes_near(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        """Grid points ``(P,)`` bool whose standing tube comes within the clearance of a collider of
+    def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float) -> np.ndarray:
+        """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] of a collider of
         the moving bodies at some sample of :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
         collider is taken as its bounding sphere, and each tube's neighbourhood as a rectangle.
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
-        a sphere (centre p, radius r) at height distance Δz from that span comes within the clearance
-        c only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y.
+        a sphere (centre p, radius r) at height distance Δz from that span comes within c = ``within``
+        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y.
         """
         body, local, radius = self._spheres
         keep = body < pos.shape[1]
-        body, local, radius = body[keep], local[keep], radius[keep] + self.clearance * (1 + 1e-6) + 1e-9
+        body, local, radius = body[keep], local[keep], radius[keep] + within * (1 + 1e-6) + 1e-9
         centres = pos[:, body] + np.einsum("nkij,kj->nki", rot[:, body], local)
         task, sc = self.task, self.task.scene
         C = task.T_base_box
@@ -315,16 +322,16 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return np.roll(xyzw, 1, axis=-1).reshape(R.shape[:-2] + (4,))
 
 
-def _collider(geom, group: tuple[int, int], clearance: float) -> None:
+def _collider(geom, group: tuple[int, int], margin: float) -> None:
     geom.contype, geom.conaffinity = group
-    geom.margin = clearance
+    geom.margin = margin
     geom.group = 3
 
 
-def _add_box(body, name: str, T: np.ndarray, half_size, group, rgba, clearance: float) -> None:
+def _add_box(body, name: str, T: np.ndarray, half_size, group, rgba, margin: float) -> None:
     """A box collider at pose ``T`` ``(4, 4)`` in ``body``'s frame."""
     geom = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), size=list(half_size), rgba=list(rgba))
-    _collider(geom, group, clearance)
+    _collider(geom, group, margin)
     geom.group = 1
 
 
@@ -334,7 +341,7 @@ def _offset(R: np.ndarray, p) -> np.ndarray:
     return T
 
 
-def _add_gripper(spec: mujoco.MjSpec, task: Task, clearance: float) -> None:
+def _add_gripper(spec: mujoco.MjSpec, task: Task, margin: float) -> None:
     """The gripper on the flange (``attachment_site``), in the TCP frame as :class:`~vjsim.task.Gripper` describes."""
     g, sc = task.gripper, task.scene
     site = spec.site("attachment_site")
@@ -349,7 +356,7 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, clearance: float) -> None:
     flange_in_tcp = (np.linalg.inv(task.T_flange_tcp) @ np.array([0, 0, 0, 1.0]))[:3]
     adapter = gripper.add_geom(name="gripper_adapter", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*flange_in_tcp, *top], size=[ADAPTER_RADIUS, 0, 0], rgba=dark)
     for geom in (housing, adapter):
-        _collider(geom, ROBOT, clearance)
+        _collider(geom, ROBOT, margin)
         geom.group = 1  # drawn: the gripper has no separate visual
     closed = sc.tube_radius + g.finger_thickness / 2
     for side, sign in (("left", 1.0), ("right", -1.0)):
@@ -357,7 +364,7 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, clearance: float) -> None:
         finger.add_joint(name=f"finger_{side}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, sign, 0], range=[0.0, g.stroke])
         geom = finger.add_geom(name=f"gripper_finger_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
                                size=[g.finger_width / 2, g.finger_thickness / 2, g.finger_length / 2], rgba=[0.7, 0.72, 0.75, 1])  # fmt: skip
-        _collider(geom, ROBOT, clearance)
+        _collider(geom, ROBOT, margin)
         geom.group = 1
     gripper.add_site(name="tcp", size=[0.004, 0, 0], rgba=[0, 1, 0, 1], group=4)
     spec.add_exclude(bodyname1=BODIES[-1], bodyname2="gripper")
@@ -366,7 +373,7 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, clearance: float) -> None:
         spec.add_exclude(bodyname1=BODIES[-1], bodyname2=finger)
 
 
-def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | None, clearance: float, pool: int) -> None:
+def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | None, margin: float, pool: int) -> None:
     sc = task.scene
     C = task.T_base_box
     world = spec.worldbody
@@ -378,8 +385,8 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
     floor_z = -sc.tube_height
     wall = [0.45, 0.35, 0.25, 1.0]
     I = np.eye(3)
-    _add_box(world, "box_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, wall, clearance)
-    _add_box(world, "table", C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], clearance)
+    _add_box(world, "box_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, wall, margin)
+    _add_box(world, "table", C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], margin)
     z = floor_z + sc.wall_height / 2
     for name, c, h in (
         ("box_wall_x0", [lo[0] - t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
@@ -387,19 +394,19 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
         ("box_wall_y0", [centre[0], lo[1] - t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
         ("box_wall_y1", [centre[0], hi[1] + t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
     ):
-        _add_box(world, name, C @ _offset(I, c), h, ENV, wall, clearance)
+        _add_box(world, name, C @ _offset(I, c), h, ENV, wall, margin)
     quat = list(_quat(C[:3, :3]))
     size = [sc.tube_radius, sc.tube_height / 2, 0]
     for j in range(pool):  # mocap bodies: the replay poses them in mjData, and MuJoCo's broad phase sees each apart
         slot = world.add_body(name=f"tube_slot_{j}", pos=list(_slot_park(j)), quat=quat, mocap=True)
-        _collider(slot.add_geom(name=f"tube_slot_{j}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size), TUBES, clearance)
+        _collider(slot.add_geom(name=f"tube_slot_{j}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size), TUBES, margin)
     if tube_rgba is not None:
         _add_tube_meshes(spec, task, tube_rgba)
     # a free joint, not a mocap body: MuJoCo never collides two bodies welded to the world
     carried = world.add_body(name="carried_tube", pos=list(PARK))
     carried.add_freejoint(name="carried_tube")
     geom = carried.add_geom(name="carried_tube", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size)
-    _collider(geom, CARRIED, clearance)
+    _collider(geom, CARRIED, margin)
     visual = carried.add_geom(name="carried_tube_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size, rgba=list(TUBE_RGBA), group=2)
     visual.contype = visual.conaffinity = 0
     for body in GRIPPER_BODIES:
@@ -523,29 +530,31 @@ def _reach(model: mujoco.MjModel, joints: np.ndarray, carried_extent: float, tcp
     return reach
 
 
-def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = True, clearance: float | None = None, pool: int = POOL,
-               tube_rgba: np.ndarray | None = None) -> CellModel:  # fmt: skip
+def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = True, clearance: float | None = None, margin: float | None = None,
+               pool: int = POOL, tube_rgba: np.ndarray | None = None) -> CellModel:  # fmt: skip
     """Compile the cell of ``task`` for ``robot`` (the task's, resolved by the caller).
 
     ``visuals=False`` leaves out what only the renderer needs (the drawn tubes, the ground);
     ``tube_rgba`` ``(P, 4)`` colours the drawn tubes (default: all alike); ``meshes=False`` uses the
     primitive robot model even where meshes exist (for comparisons); ``clearance`` [m] overrides
-    the task's; ``pool`` is the number of tube slots (at most one per tube).
+    the task's; ``margin`` [m] the colliders' MuJoCo margin (default and least: the clearance);
+    ``pool`` is the number of tube slots (at most one per tube).
     """
     clearance = task.scene.clearance if clearance is None else clearance
+    margin = clearance if margin is None else max(margin, clearance)
     spec = robot_spec(robot, meshes)
     for geom in spec.geoms:
         if geom.contype or geom.conaffinity:
-            _collider(geom, ROBOT, clearance)
-    _add_gripper(spec, task, clearance)
+            _collider(geom, ROBOT, margin)
+    _add_gripper(spec, task, margin)
     if visuals:
         tube_rgba = np.broadcast_to(TUBE_RGBA if tube_rgba is None else tube_rgba, (task.n_points, 4))
-    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, clearance, max(1, min(pool, task.n_points)))
+    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, task.n_points)))
     for i, obstacle in enumerate(task.scene.obstacles):
-        _add_box(spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], clearance)
+        _add_box(spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], margin)
     if task.scene.pedestal is not None:
         size = np.asarray(task.scene.pedestal)
-        _add_box(spec.worldbody, "pedestal", _offset(np.eye(3), [0.0, 0.0, mounting_height(robot) - size[2] / 2]), size / 2, ENV, [0.3, 0.3, 0.32, 1], clearance)
+        _add_box(spec.worldbody, "pedestal", _offset(np.eye(3), [0.0, 0.0, mounting_height(robot) - size[2] / 2]), size / 2, ENV, [0.3, 0.3, 0.32, 1], margin)
     if task.T_base_place is not None:
         spec.worldbody.add_site(name="place", pos=list(task.T_base_place[:3, 3]), size=[0.01, 0, 0], rgba=[0, 0.6, 1, 1], group=4)
     light = spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[-0.3, -0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
@@ -596,6 +605,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         chain=_chain(model, carried_body),
         tube_radius=float(np.hypot(sc.tube_height / 2, sc.tube_radius)),
         clearance=clearance,
+        margin=margin,
         meshes=meshes,
     )
 
@@ -669,9 +679,29 @@ def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
 
 
 def _spheres(model: mujoco.MjModel, body: int) -> np.ndarray:
-    """Bounding spheres ``(k, 4)`` of ``body``'s colliders: centre in the body [m], radius [m]."""
+    """Bounding spheres ``(k, 4)`` of ``body``'s colliders: centre in the body [m], radius [m]; each
+    collider's box (MuJoCo's ``geom_aabb``, in the geom's frame) covered by :func:`box_spheres`."""
     geoms = [g for g in np.flatnonzero(model.geom_bodyid == body) if model.geom_contype[g] or model.geom_conaffinity[g]]
-    return np.array([[*model.geom_pos[g], model.geom_rbound[g]] for g in geoms]).reshape(-1, 4)
+    out = [np.zeros((0, 4))]
+    for g in geoms:
+        centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+        offsets, radius = box_spheres(half)
+        out.append(np.column_stack([model.geom_pos[g] + (centre + offsets) @ _matrix(model.geom_quat[g]).T, radius]))
+    return np.vstack(out)
+
+
+def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres that together cover a box of half extents ``half`` ``(3,)`` [m] centred at the
+    origin: the box cut into near-cubes (along each axis into ⌈half_i / h⌉ pieces, h the smallest
+    half extent, at least :data:`SPHERE_PIECE` and at most :data:`SPHERE_PIECES` pieces an axis),
+    each within the sphere through its corners; centres ``(k, 3)`` and radii ``(k,)`` [m]. A long
+    thin tube or finger is then a row of small spheres, not one sphere of its length."""
+    half = np.asarray(half, dtype=float)
+    piece = max(float(half.min()), SPHERE_PIECE)
+    n = np.clip(np.ceil(half / piece * (1 - 1e-9)), 1, SPHERE_PIECES).astype(int)
+    axes = [(-1 + (2 * np.arange(k) + 1) / k) * h for k, h in zip(n, half)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return centres, np.full(len(centres), float(np.linalg.norm(half / n)))
 
 
 def _radius(model: mujoco.MjModel, body: int) -> float:
