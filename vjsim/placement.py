@@ -36,7 +36,6 @@ time of the box [s] (exact evaluations only: the screen ranks by margin).
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import re
 import time
@@ -174,28 +173,31 @@ class ReachTable:
         self.lifts = len(lifts)
 
     def lookup(self, r: np.ndarray, z: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-        """``(..., 4)``: admissible (the interpolated share of admissible neighbours ≥ ½; False off
-        the table), margin [rad], manipulability [m³] and joint 1 [rad] interpolated at broadcast
-        ``r`` [m], ``z`` [m], ``α_t`` [rad]."""
-        r, z, alpha = np.broadcast_arrays(r, z, alpha)
+        """``(P, A, 4)``: admissible (the interpolated share of admissible neighbours ≥ ½; False off
+        the table), margin [rad], manipulability [m³] and joint 1 [rad] interpolated at the lifts
+        ``r``, ``z`` ``(P,)`` [m] for the tool rotations α_t ``(P, A)`` [rad] — trilinear: first
+        each lift's profile over the table's α (from its four (r, z) neighbours), then along α."""
         inside = (r >= self.r[0]) & (r <= self.r[-1]) & (z >= self.z[0] - 1e-12) & (z <= self.z[-1] + 1e-12)
-        corners, weights = [], []
-        for axis, value in ((self.r, r), (self.z, z)):
-            f = np.clip((value - axis[0]) / TABLE_STEP, 0.0, len(axis) - 1)
-            i0 = np.minimum(np.floor(f).astype(int), max(len(axis) - 2, 0))
-            corners.append((i0, np.minimum(i0 + 1, len(axis) - 1)))
-            weights.append(np.clip(f - i0, 0.0, 1.0))
+        (r0, r1, wr), (z0, z1, wz) = (_cell(axis, value) for axis, value in ((self.r, r), (self.z, z)))
+        v = self.values
+        profile = ((1 - wr) * (1 - wz))[:, None, None] * v[r0, z0] + ((1 - wr) * wz)[:, None, None] * v[r0, z1]
+        profile += (wr * (1 - wz))[:, None, None] * v[r1, z0] + (wr * wz)[:, None, None] * v[r1, z1]  # (P, nα, 4)
         n = len(self.alpha)
         f = np.mod(alpha, 2 * np.pi) / (2 * np.pi / n)
         k0 = np.floor(f).astype(int) % n
-        corners.append((k0, (k0 + 1) % n))
-        weights.append(f - np.floor(f))
-        out = np.zeros(r.shape + (4,))
-        for bits in itertools.product((0, 1), repeat=3):
-            w = np.prod([weights[a] if b else 1.0 - weights[a] for a, b in enumerate(bits)], axis=0)
-            out += w[..., None] * self.values[tuple(corners[a][b] for a, b in enumerate(bits))]
-        out[..., 0] = inside & (out[..., 0] >= 0.5)
+        w = (f - np.floor(f))[..., None]
+        rows = np.arange(len(r))[:, None]
+        out = (1 - w) * profile[rows, k0] + w * profile[rows, (k0 + 1) % n]
+        out[..., 0] = inside[:, None] & (out[..., 0] >= 0.5)
         return out
+
+
+def _cell(axis: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The table cells of ``value`` on the evenly spaced ``axis`` (clipped to it): lower and upper
+    index and the weight of the upper."""
+    f = np.clip((value - axis[0]) / TABLE_STEP, 0.0, len(axis) - 1)
+    i0 = np.minimum(np.floor(f).astype(int), max(len(axis) - 2, 0))
+    return i0, np.minimum(i0 + 1, len(axis) - 1), np.clip(f - i0, 0.0, 1.0)
 
 
 class Evaluator:
@@ -277,7 +279,7 @@ class Evaluator:
         best, manip = np.full(P, -np.inf), np.zeros(P)
         for table in self.tables:
             turn = (phi - table.phi)[:, None]
-            ok, margin, m, q1 = np.moveaxis(table.lookup(r[:, None], z[:, None], self.alphas[None, :] - yaw + turn), -1, 0)
+            ok, margin, m, q1 = np.moveaxis(table.lookup(r, z, self.alphas[None, :] - yaw + turn), -1, 0)
             ok = ok > 0.5
             m1 = half - np.abs(wrap_angle(q1 + robot.opw.signs[0] * turn - centre))  # joint 1 turned with the point
             ok &= (m1 >= 0.0) & self.finger_ok

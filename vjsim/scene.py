@@ -289,9 +289,13 @@ class CellModel:
             d.qpos[self.qpos_adr] = qi
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            contacts = d.contact[: d.ncon]
-            g1, g2 = contacts.geom[:, 0], contacts.geom[:, 1]
-            hits[i] = bool(np.any((contacts.dist < 0.0) & ((fixed[g1] | moving[g1]) & moving[g2] | moving[g1] & fixed[g2])))
+            if not d.ncon:
+                continue
+            contacts = d.contact  # (building it costs ~0.1 ms: only where there are contacts, and classified only where one interpenetrates)
+            dist = contacts.dist[: d.ncon]
+            if dist.min() < 0.0:
+                g1, g2 = contacts.geom[: d.ncon, 0], contacts.geom[: d.ncon, 1]
+                hits[i] = bool(np.any((dist < 0.0) & ((fixed[g1] | moving[g1]) & moving[g2] | moving[g1] & fixed[g2])))
         return hits
 
     def tube_centres(self, T_base_tcp: np.ndarray) -> np.ndarray:
