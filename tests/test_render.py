@@ -132,3 +132,21 @@ def test_bad_render_options(tmp_path, film_program):
     wrong = _cli("render", str(program), "--out", str(tmp_path / "x.avi"))
     assert wrong.returncode == 2 and ".mp4 or .gif" in wrong.stderr
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_overlay_text_set_from_glyphs_looks_like_pil_drawing_the_line():
+    """The film sets its overlay from glyphs rendered once; the result must be PIL's own stroked
+    line (to within the antialiasing where outlines of neighbouring glyphs meet)."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    from vjsim.render import Lettering
+
+    font = ImageFont.load_default(size=16)
+    text = "point (12, 3): lift 1.68 s, alpha 37.5 deg, passed"
+    rgb, alpha = Lettering(font).line(text, (120, 255, 120))
+    layer = Image.new("RGBA", (alpha.shape[1], alpha.shape[0]), (0, 0, 0, 0))
+    ImageDraw.Draw(layer).text((2, 2), text, fill=(120, 255, 120), font=font, stroke_width=2, stroke_fill=(0, 0, 0))
+    pil = np.asarray(layer) / 255.0
+    grey = np.full(alpha.shape[:2] + (3,), 0.5)
+    mine, theirs = grey * (1 - alpha) + rgb / 255.0 * alpha, grey * (1 - pil[..., 3:]) + pil[..., :3] * pil[..., 3:]
+    assert alpha.sum() > 500 and np.abs(mine - theirs).mean() < 0.01 and np.abs(mine - theirs).max() < 0.5

@@ -145,6 +145,7 @@ class Film:
         self.camera = self._camera(options.camera)
         self.option = mujoco.MjvOption()
         self.font = ImageFont.load_default(size=max(12, options.height // 30))
+        self.lettering = Lettering(self.font)
         self._lines: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
     def _camera(self, preset: str) -> mujoco.MjvCamera:
@@ -217,11 +218,7 @@ class Film:
         if key not in self._lines:
             if len(self._lines) > 256:
                 self._lines.clear()
-            left, top, right, bottom = self.font.getbbox(text, stroke_width=2)
-            layer = Image.new("RGBA", (right + 4, bottom + 4), (0, 0, 0, 0))
-            ImageDraw.Draw(layer).text((0, 0), text, fill=colour, font=self.font, stroke_width=2, stroke_fill=(0, 0, 0))
-            rgba = np.asarray(layer)
-            self._lines[key] = (rgba[..., :3].astype(float), rgba[..., 3:] / 255.0)
+            self._lines[key] = self.lettering.line(text, colour)
         return self._lines[key]
 
     def show_tube(self, index: int, visible: bool) -> None:
@@ -232,6 +229,43 @@ class Film:
 
     def close(self) -> None:
         self.screen.close()
+
+
+class Lettering:
+    """Overlay text set from glyphs that PIL renders once each (a time-lapse shows a new point, and
+    new text, in nearly every frame; PIL takes ~2.5 ms a line, setting it ~0.1 ms): per character
+    its outlined mask (the glyph and its black outline of ``stroke`` px), its own mask and its
+    advance. A line lays the outlines down first and the glyphs over them, as PIL draws a stroked
+    text."""
+
+    def __init__(self, font: ImageFont.ImageFont, stroke: int = 2):
+        self.font, self.stroke = font, stroke
+        self.height = int(font.getbbox("Ag|", stroke_width=stroke)[3]) + 2 * stroke
+        self.glyphs: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+
+    def glyph(self, char: str) -> tuple[np.ndarray, np.ndarray, float]:
+        if char not in self.glyphs:
+            s = self.stroke
+            width = int(self.font.getbbox(char, stroke_width=s)[2]) + 2 * s + 1
+            masks = []
+            for stroke in (s, 0):
+                layer = Image.new("L", (width, self.height), 0)
+                ImageDraw.Draw(layer).text((s, s), char, fill=255, font=self.font, stroke_width=stroke, stroke_fill=255)
+                masks.append(np.asarray(layer, dtype=float) / 255.0)
+            self.glyphs[char] = (masks[0], masks[1], float(self.font.getlength(char)))
+        return self.glyphs[char]
+
+    def line(self, text: str, colour: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """``text`` in ``colour`` (RGB 0..255) outlined in black: RGB ``(h, w, 3)`` and alpha ``(h, w, 1)``."""
+        glyphs = [self.glyph(c) for c in text]
+        x = np.round(np.concatenate([[0.0], np.cumsum([g[2] for g in glyphs])])).astype(int)
+        width = max([int(x[-1]) + 2 * self.stroke + 1] + [int(xi) + g[0].shape[1] for xi, g in zip(x, glyphs)])
+        outline, fill = np.zeros((self.height, width)), np.zeros((self.height, width))
+        for xi, (o, f, _) in zip(x, glyphs):
+            w = o.shape[1]
+            np.maximum(outline[:, xi : xi + w], o, out=outline[:, xi : xi + w])
+            np.maximum(fill[:, xi : xi + w], f, out=fill[:, xi : xi + w])
+        return fill[..., None] * np.asarray(colour, dtype=float), outline[..., None]
 
 
 @dataclass
