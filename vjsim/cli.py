@@ -23,6 +23,7 @@ from .errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_ENVIRONMENT, EXIT_OK
 
 ROUND_TRIP_TOLERANCE = 1e-9  # m and rad
 DRAWS_NOTHING = ("robots", "optimize", "validate", "export", "place", "study")  # commands that never need OpenGL
+DEMO_TUBES = 8  # tubes of one row the demo films in real time (at ~1.7 s a tube, a whole row of 25 took 840 frames)
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
@@ -450,13 +451,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
         statuses = point_statuses(validated.report)
         ok = np.array([p.admissible for p in program.points]).reshape(task.count)
-        k = int(np.argmax(ok.sum(axis=1)))  # the row with the most admissible points, in real time
-        row = RenderOptions(realtime=True, points=tuple(range(k * task.count[1], (k + 1) * task.count[1])), quiet=args.quiet)
+        k = int(np.argmax(ok.sum(axis=1)))  # the row with the most admissible points: its first tubes in real time
+        first = k * task.count[1]
+        row = RenderOptions(realtime=True, points=tuple(range(first, first + min(DEMO_TUBES, task.count[1]))), quiet=args.quiet)
         box = RenderOptions(frames_per_motion=2, max_frames=600, quiet=args.quiet)
         frames = render_video(program, robot, statuses, out / "row.mp4", row).frames
         frames += render_video(program, robot, statuses, out / "unload.mp4", box, out / "stills").frames
         files += [out / "row.mp4", out / "unload.mp4", out / "stills" / "first_frame.png", out / "stills" / "overview.png"]
-        video = f"{frames} frames with MUJOCO_GL={backend}: row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
+        video = f"{frames} frames with MUJOCO_GL={backend}: {min(DEMO_TUBES, task.count[1])} tubes of row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
     summary = validated.report["summary"]
     n = len(program.points)
     rows = [
