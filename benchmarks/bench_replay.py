@@ -2,10 +2,10 @@
 
 Run: ``python benchmarks/bench_replay.py [--baseline COMMIT]``. Prints, per shipped example task:
 
-- the replay as validated (meshes where the robot has them, clearance = step = 1 mm): steps,
-  wall time and steps per second with 1 process and with 2;
-- the same with the primitive robot model instead of meshes (KR 6), and with the clearance
-  check off (geom margins 0, only penetrations reported): the cost of each;
+- the replay as validated (meshes where the robot has them, clearance = step = 1 mm): samples
+  measured, wall time and samples per second with 1 process and with 2;
+- the same with samples a step apart (no lookahead: the proof before it measured by distance),
+  whose failures must be the same, and with the primitive robot model instead of meshes (KR 6);
 - MuJoCo's kinematics + collision per step of the same cell (the floor under the Python);
 - in the same run, the replay of the baseline commit (default: the last one before the collision
   model, ``e8bd835``: capsule robots, no gripper fingers, PTP every 0.5° of the leading joint)
@@ -25,7 +25,7 @@ from pathlib import Path
 import mujoco
 
 from vjsim.pipeline import optimize_task
-from vjsim.replay import replay_program
+from vjsim.replay import replay_cell, replay_program
 from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import builtin_task_path, load_task
@@ -35,7 +35,7 @@ BASELINE = "e8bd835"
 _OLD = """
 import json, sys, time
 from vjsim.pipeline import optimize_task
-from vjsim.replay import replay_program
+from vjsim.replay import replay_cell, replay_program
 from vjsim.task import builtin_task_path, load_task
 out = {}
 for name in sys.argv[1:]:
@@ -94,17 +94,17 @@ def main() -> None:
         print(f"{name}: {len(program.points)} points ({program.admissible} admissible), robot {robot.name}{' (meshes)' if robot.description else ''}")
         one, t1 = timed(program, robot, workers=1)
         two, t2 = timed(program, robot, workers=2)
-        print(f"  validated, 1 process:  {one.steps:,} steps in {t1:.1f} s -> {one.steps / t1:,.0f} steps/s, {sum(p.passed for p in one.points)} passed")
+        print(f"  validated, 1 process:  {one.steps:,} samples in {t1:.1f} s -> {one.steps / t1:,.0f} samples/s, {sum(p.passed for p in one.points)} passed")
         print(f"  validated, 2 processes: {t2:.1f} s ({t1 / t2:.2f}x)")
-        bare = build_cell(task, robot, visuals=False, clearance=1e-9)
-        off, t_off = timed(program, robot, cell=bare)
-        print(f"  clearance check off (margins 0): {off.steps / t_off:,.0f} steps/s; the clearance costs {t1 / t_off:.2f}x")
+        dense, t_dense = timed(program, robot, cell=build_cell(task, robot, visuals=False), workers=1)
+        same = [p.failures for p in dense.points] == [p.failures for p in one.points]
+        print(f"  samples a step apart (no lookahead): {dense.steps:,} samples in {t_dense:.1f} s; measuring by distance takes {one.steps / dense.steps:.2f}x the samples, "
+              f"{t1 / t_dense:.2f}x the time; {'the same' if same else 'DIFFERENT'} failures")  # fmt: skip
         if robot.description:
-            prims = build_cell(task, robot, visuals=False, meshes=False)
-            p, t_p = timed(program, robot, cell=prims)
-            print(f"  primitive robot instead of meshes: {p.steps / t_p:,.0f} steps/s; meshes cost {(t1 / one.steps) / (t_p / p.steps):.2f}x per step")
+            p, t_p = timed(program, robot, cell=replay_cell(task, robot, meshes=False), workers=1)
+            print(f"  primitive robot instead of meshes: {p.steps / t_p:,.0f} samples/s; meshes cost {(t1 / one.steps) / (t_p / p.steps):.2f}x per sample")
         cell = build_cell(task, robot, visuals=False)
-        print(f"  mj_kinematics + mj_collision per step: {mujoco_step_cost(cell) * 1e6:.1f} us; the replay spends {t1 / one.steps * 1e6:.1f} us/step")
+        print(f"  mj_kinematics + mj_collision per call: {mujoco_step_cost(cell) * 1e6:.1f} us; the replay spends {t1 / one.steps * 1e6:.1f} us/sample")
         if old and name in old:
             steps, seconds, passed = old[name]
             print(f"  baseline {args.baseline}: {steps:,} steps in {seconds:.1f} s ({steps / seconds:,.0f} steps/s), {passed} passed; "

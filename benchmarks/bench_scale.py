@@ -1,18 +1,19 @@
-"""Scale: the cost of a replay step, of a film frame and of program.json as the box grows.
+"""Scale: the cost of a replayed point and sample, of a film frame and of program.json as the box grows.
 
 Run: ``python benchmarks/bench_scale.py [--large]``. Prints, in one run, for the paper's box at
 10 × 10, 25 × 25, 50 × 50 and 100 × 100 points over the same area (:mod:`scaled`: tubes, fingers
 and clearance scaled with the pitch; the replay step is the clearance where that is under 1 mm):
 
-- the replay's cost per step (the first 100 admissible points, one process) and MuJoCo's floor
-  (``mj_kinematics`` + ``mj_collision`` at home); goal: 50 × 50 within 1.5× of 10 × 10;
-- steps per second of the whole 25 × 25 replay with 1 and 2 processes (goal ≥ 1.7×);
+- the replay's cost per point and per measured sample (the first 100 admissible points, one
+  process), against the proof with samples a step apart (no lookahead) in the same run, and
+  MuJoCo's floor (``mj_kinematics`` + ``mj_collision`` at home); goal: the 50 × 50 per-sample cost
+  within 1.5× of 10 × 10;
+- samples per second of the whole 25 × 25 replay with 1 and 2 processes (goal ≥ 1.7×);
 - program.json at 100 × 100: write time and size, schema 2 against schema 1 (indented lists) of
   the same program in the same run;
 - the film's frames per second (EGL, :mod:`bench_render`);
-- with ``--large``: the 100 × 100 box optimised and proven. Its clearance, scaled with the pitch,
-  is 0.245 mm, so the proof samples every 0.245 mm (~4× the steps of a proof at 1 mm); the time is
-  printed with the steps, and per step at 1 mm for comparison with the goal of 60 s at 1 mm.
+- with ``--large``: the 100 × 100 box optimised and proven (goal: 5 s and 60 s). Its clearance,
+  scaled with the pitch, is 0.245 mm, and so is the proof's step where bodies are near.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from vjsim.robots import load_robot  # noqa: E402
 from vjsim.scene import build_cell  # noqa: E402
 
 SIDES = (10, 25, 50, 100)
-SAMPLE = 100  # admissible points per per-step measurement
+SAMPLE = 100  # admissible points per cost measurement
 
 
 def floor_cost(task, robot, n: int = 3000) -> float:
@@ -58,13 +59,17 @@ def step_of(task) -> float:
     return min(1e-3, task.scene.clearance)
 
 
-def per_step(program, robot) -> float:
-    """Replay cost per step [s] over the first :data:`SAMPLE` admissible points, one process."""
+def per_point(program, robot, dense: bool = False) -> tuple[float, float]:
+    """Replay cost per point and per measured sample [s] over the first :data:`SAMPLE` admissible
+    points, one process; ``dense``: the proof without a lookahead (a cell whose margin is the
+    clearance: every sample measured, at most a step apart), the baseline."""
     keep = [i for i, p in enumerate(program.points) if p.admissible][:SAMPLE]
     part = dataclasses.replace(program, points=program.points[: keep[-1] + 1])
+    cell = build_cell(program.task, robot, visuals=False) if dense else None
     start = time.perf_counter()
-    replay = replay_program(part, robot, step=step_of(program.task), workers=1)
-    return (time.perf_counter() - start) / replay.steps
+    replay = replay_program(part, robot, step=step_of(program.task), cell=cell, workers=1)
+    seconds = time.perf_counter() - start
+    return seconds / len(keep), seconds / replay.steps
 
 
 def program_files(program) -> None:
@@ -96,16 +101,19 @@ def main() -> None:
         start = time.perf_counter()
         programs[side] = optimize_task(task, robot).program
         optimised = time.perf_counter() - start
-        costs[side] = per_step(programs[side], robot)
-        print(f"{side} x {side}: optimised in {optimised:.2f} s; replay {costs[side] * 1e6:.1f} us/step (MuJoCo floor {floor_cost(task, robot) * 1e6:.1f} us)", flush=True)
-    print(f"per-step cost 50 x 50 / 10 x 10: {costs[50] / costs[10]:.2f} (goal <= 1.5); 100 x 100 / 10 x 10: {costs[100] / costs[10]:.2f}")
+        (point, sample), (dense_point, dense_sample) = per_point(programs[side], robot), per_point(programs[side], robot, dense=True)
+        costs[side] = sample
+        print(f"{side} x {side}: optimised in {optimised:.2f} s; replay {point * 1e3:.1f} ms/point, {sample * 1e6:.1f} us/sample; "
+              f"samples a step apart (baseline) {dense_point * 1e3:.1f} ms/point ({dense_point / point:.1f}x), {dense_sample * 1e6:.1f} us/sample; "
+              f"MuJoCo floor {floor_cost(task, robot) * 1e6:.1f} us", flush=True)  # fmt: skip
+    print(f"per-sample cost 50 x 50 / 10 x 10: {costs[50] / costs[10]:.2f} (goal <= 1.5); 100 x 100 / 10 x 10: {costs[100] / costs[10]:.2f}")
     paper = programs[25]
     times = {}
     for workers in (1, 2):
         start = time.perf_counter()
         replay = replay_program(paper, robot, workers=workers)
         times[workers] = time.perf_counter() - start
-        print(f"25 x 25 replay, {workers} process{'es' if workers > 1 else ''}: {replay.steps:,} steps in {times[workers]:.1f} s ({replay.steps / times[workers]:,.0f} steps/s)", flush=True)
+        print(f"25 x 25 replay, {workers} process{'es' if workers > 1 else ''}: {replay.steps:,} samples in {times[workers]:.1f} s ({replay.steps / times[workers]:,.0f} samples/s)", flush=True)
     print(f"2 processes: {times[1] / times[2]:.2f}x (goal >= 1.7)")
     program_files(programs[100])
     env = dict(os.environ, MUJOCO_GL="egl")
@@ -118,8 +126,8 @@ def main() -> None:
         start = time.perf_counter()
         replay = replay_program(program, robot, step=step_of(task))
         proven = time.perf_counter() - start
-        print(f"100 x 100: optimised in {optimised:.1f} s (goal <= 5), proven at {step_of(task) * 1e3:.3f} mm in {proven:.1f} s: {replay.steps:,} steps "
-              f"({replay.steps / proven:,.0f} steps/s), {sum(p.passed for p in replay.points):,} of {len(replay.points):,} passed")  # fmt: skip
+        print(f"100 x 100: optimised in {optimised:.1f} s (goal <= 5), proven at {step_of(task) * 1e3:.3f} mm in {proven:.1f} s (goal <= 60): {replay.steps:,} samples "
+              f"({replay.steps / proven:,.0f} samples/s), {sum(p.passed for p in replay.points):,} of {len(replay.points):,} passed")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -255,8 +255,10 @@ def test_temporary_files_of_killed_runs_are_cleaned_up(tmp_path, capsys):
     assert not stale.exists() and live.exists()
 
 
-def test_sigterm_is_handled_like_ctrl_c(tmp_path, program_file):
-    """What CI time-outs send: exit 143, one line, and no output or temporary file left."""
+@pytest.mark.parametrize(("sig", "code", "word"), [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_stops_a_replay_on_worker_processes(tmp_path, program_file, sig, code, word):
+    """What CI time-outs send (SIGTERM), and Ctrl-C, in a replay on worker processes: the exit code,
+    one line, no output or temporary file left, and no hang."""
     out = tmp_path / "validated"
     out.mkdir()
     from vjsim.task import builtin_task_path
@@ -267,10 +269,10 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path, program_file):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     time.sleep(5.0)  # past the imports, into the replay
-    process.send_signal(signal.SIGTERM)
+    process.send_signal(sig)
     _, err = process.communicate(timeout=30)
-    assert process.returncode == 143, err
-    assert err.strip().splitlines() == ["vjsim validate: terminated"]
+    assert process.returncode == code, err
+    assert err.strip().splitlines() == [f"vjsim validate: {word}"]
     assert list(out.iterdir()) == []
 
 

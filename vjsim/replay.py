@@ -314,6 +314,14 @@ class Replayer:
         return q
 
 
+def replay_cell(task: Task, robot: Robot, clearance: float | None = None, meshes: bool = True) -> CellModel:
+    """The cell a replay measures in: no visuals, colliders with the clearance [m] (default the
+    task's) plus the largest :data:`LOOKAHEAD` as their margin (a cell with a smaller margin is
+    replayed with samples closer together: with the clearance alone, at most a step apart)."""
+    clearance = task.scene.clearance if clearance is None else clearance
+    return build_cell(task, robot, visuals=False, meshes=meshes, clearance=clearance, margin=clearance + max(LOOKAHEAD.values()))
+
+
 def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: CellModel | None = None, task: Task | None = None,
                    clearance: float | None = None, workers: int | None = None) -> Replay:  # fmt: skip
     """Replay every point of ``program`` in MuJoCo; ``step`` [m] bounds every body point's travel between samples.
@@ -338,7 +346,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
                          source=task.source, key="scene.clearance")  # fmt: skip
     reports = [PointReport(point.index) for point in program.points]
     given = cell is not None
-    cell = cell or build_cell(task, robot, visuals=False, clearance=clearance, margin=clearance + max(LOOKAHEAD.values()))
+    cell = cell or replay_cell(task, robot, clearance)
     if reports:
         for c in cell_checks():
             c.run(program.task, cell, reports[0])
@@ -373,7 +381,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         except BaseException:  # interrupted or terminated: stop the workers now, not after their ranges
             for child in multiprocessing.active_children():
                 child.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown()  # (the executor finds its workers gone and fails every future; cancelling them first made it trip over the cancelled ones, and hang)
             raise
         pool.shutdown()
     progress.close()
