@@ -35,7 +35,7 @@ BASELINE = "e8bd835"
 _OLD = """
 import json, sys, time
 from vjsim.pipeline import optimize_task
-from vjsim.replay import replay_cell, replay_program
+from vjsim.replay import replay_program
 from vjsim.task import builtin_task_path, load_task
 out = {}
 for name in sys.argv[1:]:
@@ -97,9 +97,9 @@ def main() -> None:
         print(f"  validated, 1 process:  {one.steps:,} samples in {t1:.1f} s -> {one.steps / t1:,.0f} samples/s, {sum(p.passed for p in one.points)} passed")
         print(f"  validated, 2 processes: {t2:.1f} s ({t1 / t2:.2f}x)")
         dense, t_dense = timed(program, robot, cell=build_cell(task, robot, visuals=False), workers=1)
-        same = [p.failures for p in dense.points] == [p.failures for p in one.points]
+        same = [[(f.check, f.motion, f.bodies) for f in p.failures] for p in dense.points] == [[(f.check, f.motion, f.bodies) for f in p.failures] for p in one.points]
         print(f"  samples a step apart (no lookahead): {dense.steps:,} samples in {t_dense:.1f} s; measuring by distance takes {one.steps / dense.steps:.2f}x the samples, "
-              f"{t1 / t_dense:.2f}x the time; {'the same' if same else 'DIFFERENT'} failures")  # fmt: skip
+              f"{t1 / t_dense:.2f}x the time; {'the same' if same else 'DIFFERENT'} failures (check, motion, bodies)")  # fmt: skip
         if robot.description:
             p, t_p = timed(program, robot, cell=replay_cell(task, robot, meshes=False), workers=1)
             print(f"  primitive robot instead of meshes: {p.steps / t_p:,.0f} samples/s; meshes cost {(t1 / one.steps) / (t_p / p.steps):.2f}x per sample")
