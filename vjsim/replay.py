@@ -135,7 +135,8 @@ class Replayer:
         self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
         self.colliders = np.flatnonzero(cell.model.geom_margin > 0)
         self.look(self.lookahead)
-        self.moving = (cell.model.body_weldid[cell.model.geom_bodyid] > 0).tolist()  # per geom: of a moving body
+        body = cell.model.geom_bodyid
+        self.moving = ((cell.model.body_weldid[body] > 0) & (cell.model.body_mocapid[body] < 0)).tolist()  # per geom: of a moving body (a tube slot stands still)
         self.carried = {int(g) for g in cell.carried_geoms}
         self.slices = cell.qpos_slices
         self.slot_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
