@@ -2,6 +2,7 @@
 
 import mujoco
 import numpy as np
+import pytest
 
 from vjsim.robots import load_robot
 from vjsim.scene import CARRIED, ENV, ROBOT, TUBES, TUBES_PER_MESH, build_cell
@@ -161,3 +162,20 @@ def test_drawn_tubes_are_merged_per_colour_and_hide_one_by_one():
     assert set(changed) <= set(meshes.vertices[meshes.start[5] : meshes.start[6]])
     meshes.show(m, 5, True)
     assert np.array_equal(m.mesh_vert, before)
+
+
+@pytest.mark.parametrize("half", [(0.0015, 0.0015, 0.04), (0.001, 0.0004, 0.0125), (0.05, 0.05, 0.2), (0.03, 0.02, 0.025)], ids=["tube", "finger", "link", "housing"])
+def test_box_spheres_cover_the_box_and_stay_small(half):
+    """The tube pool's bound takes each collider as spheres: every point of the collider's box must
+    lie in one of them, and a long thin part (the held tube, a finger) becomes a row of spheres
+    about as thick as the part, not one sphere of its length."""
+    from vjsim.scene import SPHERE_PIECE, box_spheres
+
+    half = np.array(half)
+    centres, radius = box_spheres(half)
+    rng = np.random.default_rng(3)
+    points = np.vstack([rng.uniform(-half, half, (4000, 3)), np.array(np.meshgrid(*[[-h, h] for h in half])).reshape(3, -1).T])  # corners too
+    inside = np.linalg.norm(points[:, None] - centres[None], axis=-1) <= radius[None] * (1 + 1e-9)
+    assert inside.any(axis=1).all()
+    assert radius.max() <= 1.5 * np.sqrt(3) * max(half.min(), SPHERE_PIECE)  # near-cubes (none of these boxes needs the 16-piece cap)
+    assert radius.max() < np.linalg.norm(half)  # tighter than the one sphere through the box's corners

@@ -66,8 +66,15 @@ class Trajectory:
 
     def refined(self, parts: np.ndarray) -> Trajectory:
         """The motion with interval i split into ``parts[i]`` ``(n − 1,)`` equal parameter steps."""
-        extra = [self.s[i] + (self.s[i + 1] - self.s[i]) * np.arange(1, k) / k for i, k in enumerate(parts) if k > 1]
-        return replace(self.resample(np.union1d(self.s, np.concatenate(extra))), start=self.start) if extra else self
+        parts = np.asarray(parts)
+        split = np.flatnonzero(parts > 1)
+        if not split.size:
+            return self
+        k = parts[split]
+        step = np.repeat(split, k - 1)  # the step each new sample lies in, and its j-th of k parts
+        j = np.arange(len(step)) - np.repeat(np.cumsum(k - 1) - (k - 1), k - 1) + 1
+        extra = self.s[step] + (self.s[step + 1] - self.s[step]) * j / np.repeat(k, k - 1)
+        return replace(self.resample(np.union1d(self.s, extra)), start=self.start)
 
     def time(self, step: int) -> float:
         """When sample ``step`` is reached in the point's cycle [s]."""

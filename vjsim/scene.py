@@ -160,6 +160,11 @@ class CellModel:
         return _slot_park(np.arange(len(self.slot_geoms)))
 
     @cached_property
+    def T_base_box(self) -> np.ndarray:
+        """The task's box frame ``(4, 4)``, computed once (the task computes it at every call)."""
+        return self.task.T_base_box
+
+    @cached_property
     def _spheres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The colliders' bounding spheres: body (chain index, the held tube last) ``(K,)``, centre in
         the body ``(K, 3)`` [m] and radius ``(K,)`` [m]."""
@@ -184,7 +189,7 @@ class CellModel:
         body, local, radius = body[keep], local[keep], radius[keep] + within * (1 + 1e-6) + 1e-9
         centres = pos[:, body] + np.einsum("nkij,kj->nki", rot[:, body], local)
         task, sc = self.task, self.task.scene
-        C = task.T_base_box
+        C = self.T_base_box
         p = (centres - C[:3, 3]) @ C[:3, :3]  # (n, K, 3) in the box frame
         dz = np.maximum.reduce([p[..., 2], -sc.tube_height - p[..., 2], np.zeros(p.shape[:2])])
         radius = np.broadcast_to(radius, dz.shape)
