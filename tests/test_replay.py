@@ -327,3 +327,15 @@ def test_samples_spread_by_distance_find_what_samples_a_step_apart_find(clean, c
     if case == "plate":
         assert ("collision", "place") in {(f.check, f.motion) for p in spread.points for f in p.failures}
         assert any("obstacle_0" in b for b in _bodies(spread, "collision", "place"))
+
+
+def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
+    """The joint checks' divided differences read samples no further apart than a controller's
+    interpolation cycle (and no body point a stride), wherever MuJoCo measures fewer."""
+    from vjsim.replay import JOINT_SAMPLE
+
+    replayer = _replayer(CELL)
+    for motion in replayer.planner.plan_point(0, clean.points[0], KR6.home).motions:
+        replayer.look(LOOKAHEAD[motion.kind])
+        t, travel, _ = replayer.sampled(motion)
+        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and travel.max() <= replayer.stride * (1 + 1e-9), motion.motion

@@ -3,7 +3,8 @@
 The motions are those of :mod:`vjsim.cycle` (approach, descend, grip, lift, place, release,
 retreat), sampled so that no body point moves more than the *stride* between two samples (the
 step plus the motion kind's :data:`LOOKAHEAD`; :meth:`Replayer.sampled`, by the bound of
-:meth:`~vjsim.scene.CellModel.travel`). The joint checks read every sample. MuJoCo poses only as
+:meth:`~vjsim.scene.CellModel.travel`) and at most :data:`JOINT_SAMPLE` apart in time. The joint
+checks read every sample. MuJoCo poses only as
 many of them as the distances require (:meth:`Replayer.measure`): at a measured sample the
 replay poses the arm, the fingers and the held tube, runs MuJoCo's kinematics and collision
 detection, and keeps the model's TCP, every pair closer than the clearance, and the nearest
@@ -60,6 +61,7 @@ from .task import Task
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
 CHUNKS_PER_WORKER = 4
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
+JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
 # [m] by motion kind, how much farther than the clearance MuJoCo's margin sees: measured samples lie up
 # to the step plus this apart. Far in free space (PTP); short among the tubes (LIN, gripper), where
@@ -145,7 +147,8 @@ class Replayer:
         self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
     def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray, np.ndarray]:
-        """``t`` resampled until no body point travels more than the stride between two samples, that
+        """``t`` resampled until no body point travels more than the stride between two samples, nor
+        does a step last longer than :data:`JOINT_SAMPLE`, that
         travel per step ``(n − 1,)`` [m] (:meth:`vjsim.scene.CellModel.travel`), and the grid points
         ``(P,)`` whose standing tube it comes within the margin of, anywhere between those samples
         (:meth:`vjsim.scene.CellModel.tubes_near` at the margin plus the stride)."""
@@ -154,13 +157,14 @@ class Replayer:
 
     def _resampled(self, t: Trajectory, bound: float, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
         """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
-        step travels more than ``bound`` [m]; its :meth:`~vjsim.scene.CellModel.motion_poses` and travel."""
+        step travels more than ``bound`` [m] or lasts longer than :data:`JOINT_SAMPLE`; its
+        :meth:`~vjsim.scene.CellModel.motion_poses` and travel."""
         if parts is not None:
             t = t.refined(parts)
         for _ in range(MAX_REFINE):
             poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
             travel = self.cell.travel(*poses)
-            parts = np.ceil(travel / bound * (1 - 1e-9)).astype(int)
+            parts = np.maximum(np.ceil(travel / bound * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
