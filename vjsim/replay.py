@@ -66,7 +66,7 @@ MAX_REFINE = 8  # refinements of one motion's sampling before its largest step i
 # [m] by motion kind, how much farther than the clearance MuJoCo's margin sees: measured samples lie up
 # to the step plus this apart. Far in free space (PTP); short among the tubes (LIN, gripper), where
 # every tube within the margin is a pair for MuJoCo's narrow phase, and the distances are short anyway.
-LOOKAHEAD = {"PTP": 8e-3, "LIN": 0.002, "GRIPPER": 0.002}
+LOOKAHEAD = {"PTP": 8e-3, "LIN": 2e-3, "GRIPPER": 2e-3}
 
 
 @dataclass
@@ -111,7 +111,7 @@ class Replayer:
         self.standing = np.ones(cell.task.n_points, dtype=bool)
         self.lookahead = max(LOOKAHEAD.values())
         self._adopt(cell)
-        strides = {kind: self._margin(lookahead) - self.reserve for kind, lookahead in LOOKAHEAD.items()}
+        strides = {kind: self._margin(lookahead) - self.reserve for kind, lookahead in LOOKAHEAD.items()}  # (as look sets them)
         self.planner = CyclePlanner(cell.task, robot, geometry, min(strides["LIN"], strides["GRIPPER"]), cell.reach, ptp_step=strides["PTP"])
 
     def look(self, lookahead: float) -> None:
@@ -135,10 +135,9 @@ class Replayer:
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
         self.clearance = cell.clearance
         self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
-        self.colliders = np.flatnonzero(cell.model.geom_margin > 0)
+        self.colliders = np.flatnonzero((cell.model.geom_contype > 0) | (cell.model.geom_conaffinity > 0))
         self.look(self.lookahead)
-        body = cell.model.geom_bodyid
-        self.moving = ((cell.model.body_weldid[body] > 0) & (cell.model.body_mocapid[body] < 0)).tolist()  # per geom: of a moving body (a tube slot stands still)
+        self.moving = cell.moving_geoms.tolist()  # (plain Python: read per contact)
         self.carried = {int(g) for g in cell.carried_geoms}
         self.slices = cell.qpos_slices
         self.slot_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
@@ -147,24 +146,23 @@ class Replayer:
         self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
     def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray, np.ndarray]:
-        """``t`` resampled until no body point travels more than the stride between two samples, nor
-        does a step last longer than :data:`JOINT_SAMPLE`, that
-        travel per step ``(n − 1,)`` [m] (:meth:`vjsim.scene.CellModel.travel`), and the grid points
-        ``(P,)`` whose standing tube it comes within the margin of, anywhere between those samples
-        (:meth:`vjsim.scene.CellModel.tubes_near` at the margin plus the stride)."""
-        t, poses, travel = self._resampled(t, self.stride)
+        """``t`` resampled (:meth:`_resampled`), its travel per step ``(n − 1,)`` [m]
+        (:meth:`vjsim.scene.CellModel.travel`), and the grid points ``(P,)`` whose standing tube it
+        comes within the margin of, anywhere between its samples (:meth:`vjsim.scene.CellModel.tubes_near`
+        at the margin plus the stride)."""
+        t, poses, travel = self._resampled(t)
         return t, travel, self.cell.tubes_near(*poses, within=self.margin + self.stride)
 
-    def _resampled(self, t: Trajectory, bound: float, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
+    def _resampled(self, t: Trajectory, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
         """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
-        step travels more than ``bound`` [m] or lasts longer than :data:`JOINT_SAMPLE`; its
+        body point travels more than the stride in a step, nor does a step last longer than :data:`JOINT_SAMPLE`; its
         :meth:`~vjsim.scene.CellModel.motion_poses` and travel."""
         if parts is not None:
             t = t.refined(parts)
         for _ in range(MAX_REFINE):
             poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
             travel = self.cell.travel(*poses)
-            parts = np.maximum(np.ceil(travel / bound * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
+            parts = np.maximum(np.ceil(travel / self.stride * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
@@ -197,7 +195,7 @@ class Replayer:
                 break
             if attempt == MAX_REFINE - 1:  # the last refinement: to the step, as if no distance were known
                 parts = np.where(parts > 1, np.ceil(travel / self.step * (1 - 1e-9)).astype(int), 1)
-            t, _, travel = self._resampled(t, self.stride, np.maximum(parts, 1))
+            t, _, travel = self._resampled(t, np.maximum(parts, 1))
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
         for i, sample in zip(chosen, samples):

@@ -160,6 +160,14 @@ class CellModel:
         return _slot_park(np.arange(len(self.slot_geoms)))
 
     @cached_property
+    def moving_geoms(self) -> np.ndarray:
+        """``(G,)`` bool: the geoms of bodies that move (on a joint: the arm, the gripper, the held
+        tube). A tube slot stands still during a motion, though MuJoCo gives mocap bodies a weld id
+        of their own."""
+        m = self.model
+        return (m.body_weldid[m.geom_bodyid] > 0) & (m.body_mocapid[m.geom_bodyid] < 0)
+
+    @cached_property
     def T_base_box(self) -> np.ndarray:
         """The task's box frame ``(4, 4)``, computed once (the task computes it at every call)."""
         return self.task.T_base_box
@@ -285,8 +293,7 @@ class CellModel:
         fixed = np.zeros(m.ngeom, bool)
         for geoms in self.static_objects.values():
             fixed[geoms] = True
-        moving = np.zeros(m.ngeom, bool)
-        moving[np.flatnonzero((m.geom_contype > 0) & (m.body_weldid[m.geom_bodyid] > 0))] = True
+        moving = self.moving_geoms & (m.geom_contype > 0)
         moving[self.carried_geoms] = False
         d.qpos[self.finger_qpos] = self.task.gripper.stroke
         hits = np.zeros(len(q), bool)
