@@ -452,13 +452,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         statuses = point_statuses(validated.report)
         ok = np.array([p.admissible for p in program.points]).reshape(task.count)
         k = int(np.argmax(ok.sum(axis=1)))  # the row with the most admissible points: its first tubes in real time
-        first = k * task.count[1]
-        row = RenderOptions(realtime=True, points=tuple(range(first, first + min(DEMO_TUBES, task.count[1]))), quiet=args.quiet)
+        first, filmed = k * task.count[1], min(DEMO_TUBES, task.count[1])
+        row = RenderOptions(realtime=True, points=tuple(range(first, first + filmed)), quiet=args.quiet)
         box = RenderOptions(frames_per_motion=2, max_frames=600, quiet=args.quiet)
         frames = render_video(program, robot, statuses, out / "row.mp4", row).frames
         frames += render_video(program, robot, statuses, out / "unload.mp4", box, out / "stills").frames
         files += [out / "row.mp4", out / "unload.mp4", out / "stills" / "first_frame.png", out / "stills" / "overview.png"]
-        video = f"{frames} frames with MUJOCO_GL={backend}: {min(DEMO_TUBES, task.count[1])} tubes of row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
+        video = f"{frames} frames with MUJOCO_GL={backend}: {filmed} tubes of row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
     summary = validated.report["summary"]
     n = len(program.points)
     rows = [
