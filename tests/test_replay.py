@@ -9,7 +9,7 @@ from cells import kr6_cell
 
 from vjsim.lift import LiftGeometry
 from vjsim.pipeline import build_program, optimize_task
-from vjsim.replay import LOOKAHEAD, Replayer, _replay_points, replay_program
+from vjsim.replay import LOOKAHEAD, LOOKAHEAD_ARM, Replayer, _replay_points, replay_cell, replay_program
 from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
@@ -48,16 +48,41 @@ def _with(text: str, table: str) -> str:
     return text + table
 
 
-def test_clean_program_passes_with_measured_samples_at_most_a_stride_apart(clean):
+def test_clean_program_passes_with_measured_samples_at_most_two_strides_apart(clean):
     replay = replay_program(clean, KR6)
     assert replay.passed, _failures(replay)
     for point in replay.points:
         assert [m.name for m in point.motions] == ["approach", "descend", "grip", "lift", "place", "release"] + (["retreat"] if point is replay.points[-1] else [])
-        assert all(0.0 < m.max_step <= 1e-3 + LOOKAHEAD["PTP"] for m in point.motions), point.motions
-        assert all(m.max_step <= 1e-3 + LOOKAHEAD["LIN"] for m in point.motions if m.name in ("descend", "lift")), point.motions
-        assert max(m.max_step for m in point.motions if m.name in ("approach", "place")) > 4e-3  # far from everything, the samples spread out
+        assert all(0.0 < m.max_step <= 2 * (1e-3 + LOOKAHEAD_ARM) for m in point.motions), point.motions
+        assert max(m.max_step for m in point.motions if m.name in ("approach", "place")) > 6e-3  # far from everything, the samples spread out
         assert sum(m.steps for m in point.motions) == point.steps
     assert replay.steps == sum(p.steps for p in replay.points)
+
+
+def test_every_slot_keeps_its_distance_between_measured_samples(clean):
+    """Between two consecutive measured samples every slot (a moving body against what stands still,
+    or a pair of moving bodies) travels no farther than its distances at both ends allow — measured
+    afresh in MuJoCo here — or no body point moves more than the step; and the tool's slots, short-sighted
+    among the tubes, travel less than the arm's."""
+    replayer = _replayer(CELL, lookahead=True)
+    tool = replayer.cell.tool
+    q = KR6.home
+    for i, point in enumerate(clean.points[:2]):
+        for motion in replayer.planner.plan_point(i, point, q).motions:
+            if motion.motion == "grip":
+                replayer.hold(i)
+            replayer.look(motion.kind)
+            record = replayer.measure(*replayer.sampled(motion))
+            t, k = record.trajectory, record.measured
+            travel = replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding))
+            cum = np.vstack([np.zeros(travel.shape[1]), np.cumsum(travel, axis=0)])
+            samples = [replayer._sample(t, j) for j in k]
+            for (a, b), (x, y) in zip(zip(k[:-1], k[1:]), zip(samples[:-1], samples[1:])):
+                span = cum[b] - cum[a]
+                gap = np.array([x.near.get(s, m) + y.near.get(s, m) for s, m in enumerate(replayer.slot_margin)]) - 2 * replayer.reserve
+                assert np.all(span <= gap * (1 + 1e-9)) or span[: len(tool)].max() <= replayer.step * (1 + 1e-9), (motion.motion, a, b)
+            assert replayer.stride[tool] == pytest.approx(replayer.step + LOOKAHEAD[motion.kind]) and replayer.stride[~tool] == pytest.approx(replayer.step + LOOKAHEAD_ARM)
+            q = motion.q[-1]
 
 
 def test_joint_pushed_past_a_limit(clean):
@@ -141,10 +166,12 @@ def test_thin_obstacle_between_two_approach_samples():
     assert any("obstacle_0" in pair for pair in _bodies(replay, motion="approach")), _failures(replay)
 
 
-def _replayer(text: str):
+def _replayer(text: str, lookahead: bool = False):
+    """A replayer of the cell of task ``text``: in the replay's own cell (``lookahead``), or in one whose margin is the clearance."""
     task = parse_task_text(text, "cell.toml")
     robot = load_robot(task.robot)
-    return Replayer(build_cell(task, robot, visuals=False), robot, LiftGeometry.from_task(task), 1e-3)
+    cell = replay_cell(task, robot) if lookahead else build_cell(task, robot, visuals=False)
+    return Replayer(cell, robot, LiftGeometry.from_task(task), 1e-3)
 
 
 def _ptp_hits(replayer, q_to):
@@ -334,8 +361,8 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
     interpolation cycle (and no body point a stride), wherever MuJoCo measures fewer."""
     from vjsim.replay import JOINT_SAMPLE
 
-    replayer = _replayer(CELL)
+    replayer = _replayer(CELL, lookahead=True)
     for motion in replayer.planner.plan_point(0, clean.points[0], KR6.home).motions:
-        replayer.look(LOOKAHEAD[motion.kind])
+        replayer.look(motion.kind)
         t, travel, _ = replayer.sampled(motion)
-        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and travel.max() <= replayer.stride * (1 + 1e-9), motion.motion
+        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.slot_stride * (1 + 1e-9)), motion.motion

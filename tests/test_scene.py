@@ -179,3 +179,82 @@ def test_box_spheres_cover_the_box_and_stay_small(half):
     assert inside.any(axis=1).all()
     assert radius.max() <= 1.5 * np.sqrt(3) * max(half.min(), SPHERE_PIECE)  # near-cubes (none of these boxes needs the 16-piece cap)
     assert radius.max() < np.linalg.norm(half)  # tighter than the one sphere through the box's corners
+
+
+def test_travel_bounds_every_collider_point_and_sees_a_turn_about_the_tool_axis():
+    """:func:`rigid_travel` bounds how far every point of every collider box moves between two
+    poses (the mesh vertices of the arm, the gripper, the held tube), and a tool turning about its
+    own axis moves by its width, not its length."""
+    task = parse_task_text(TASK, "cell.toml")
+    robot = load_robot(task.robot)
+    cell = build_cell(task, robot, visuals=False)
+    m, data = cell.model, mujoco.MjData(cell.model)
+    rng = np.random.default_rng(5)
+    k = len(cell.chain)
+    bodies = [link.body for link in cell.chain]
+    q = rng.uniform(robot.lower, robot.upper, size=(40, 6))
+    q[1::2] = q[::2] + rng.normal(0.0, 0.05, size=(20, 6))  # pairs of nearby poses
+    opening = rng.uniform(0.0, task.gripper.stroke, size=40)
+    T = robot.fk(q) @ task.T_flange_tcp
+    pos, rot = cell.motion_poses(q, opening, T, holding=True)
+    bound = cell.travel(pos, rot)[::2]  # (20, k + 1): between each pose and its neighbour
+    points = []
+    for qi, oi, Ti in zip(q, opening, T):
+        data.qpos[cell.qpos_adr], data.qpos[cell.finger_qpos] = qi, oi
+        c = cell.carried_qpos
+        data.qpos[c : c + 3], data.qpos[c + 3 : c + 7] = cell.tube_poses(Ti)
+        mujoco.mj_kinematics(m, data)
+        per_body = []
+        for body in [*bodies, cell.carried_body]:
+            out = []
+            for g in np.flatnonzero((m.geom_bodyid == body) & ((m.geom_contype > 0) | (m.geom_conaffinity > 0))):
+                R = data.geom_xmat[g].reshape(3, 3)
+                if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                    mesh = m.geom_dataid[g]
+                    v = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+                else:  # a primitive: the corners of its box
+                    v = m.geom_aabb[g, :3] + np.array(np.meshgrid(*[[-h, h] for h in m.geom_aabb[g, 3:]], indexing="ij")).reshape(3, -1).T
+                out.append(data.geom_xpos[g] + v @ R.T)
+            per_body.append(np.vstack(out))
+        points.append(per_body)
+    for n in range(20):
+        moved = [np.linalg.norm(b - a, axis=-1).max() for a, b in zip(points[2 * n], points[2 * n + 1])]
+        assert np.all(np.array(moved) <= bound[n] * (1 + 1e-9) + 1e-12), (n, moved, bound[n])
+    assert bound.shape == (20, k + 1)
+    # the held tube (80 mm long, 6 mm radius) turned by 0.1 rad about its own axis: it moves ~0.1 x its radius across, not its length
+    spin = np.repeat(T[:1], 2, axis=0)
+    spin[1, :3, :3] = spin[0, :3, :3] @ np.array([[np.cos(0.1), -np.sin(0.1), 0.0], [np.sin(0.1), np.cos(0.1), 0.0], [0.0, 0.0, 1.0]])
+    p, r = cell.motion_poses(np.repeat(q[:1], 2, axis=0), np.zeros(2), spin, holding=True)
+    tube = cell.travel(p, r)[0, -1]
+    sc = task.scene
+    assert tube == pytest.approx(2 * np.sin(0.05) * np.hypot(sc.tube_radius, sc.tube_radius))
+
+
+def test_moving_pairs_are_every_pair_mujoco_measures():
+    """Every pair of moving bodies that MuJoCo reports, in random poses with a margin of a metre,
+    is one of :attr:`CellModel.moving_pairs`; and the pairs it leaves out are those MuJoCo filters:
+    adjacent links, the gripper on the flange, the fingers on the housing, the held tube in them."""
+    for name in ("paper_box", "kr6_box"):
+        task = load_task(builtin_task_path(name))
+        robot = load_robot(task.robot)
+        cell = build_cell(task, robot, visuals=False, margin=1.0)
+        m, data = cell.model, mujoco.MjData(cell.model)
+        pairs = {tuple(p) for p in cell.moving_pairs.tolist()}
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, link.body) for link in cell.chain] + ["carried_tube"]
+        assert ("finger_left", "finger_right") in {(names[a], names[b]) for a, b in pairs}
+        assert not {(names[a], names[b]) for a, b in pairs} & {("link_1", "link_2"), ("gripper", "finger_left"), ("finger_left", "carried_tube")}
+        seen = set()
+        rng = np.random.default_rng(1)
+        for q in rng.uniform(robot.lower, robot.upper, size=(200, 6)):
+            data.qpos[cell.qpos_adr] = q
+            c = cell.carried_qpos
+            T = robot.fk(q) @ task.T_flange_tcp
+            data.qpos[c : c + 3], data.qpos[c + 3 : c + 7] = cell.tube_poses(T)
+            mujoco.mj_kinematics(m, data)
+            mujoco.mj_collision(m, data)
+            for g1, g2 in data.contact.geom[: data.ncon].tolist():
+                a, b = sorted((int(cell.geom_mover[g1]), int(cell.geom_mover[g2])))
+                if a >= 0:
+                    seen.add((a, b))
+        assert seen <= pairs, {(names[a], names[b]) for a, b in seen - pairs}
+        assert len(seen) >= len(pairs) // 2  # (the poses reach most of them)

@@ -66,15 +66,9 @@ class Trajectory:
 
     def refined(self, parts: np.ndarray) -> Trajectory:
         """The motion with interval i split into ``parts[i]`` ``(n − 1,)`` equal parameter steps."""
-        parts = np.asarray(parts)
-        split = np.flatnonzero(parts > 1)
-        if not split.size:
+        if np.max(parts, initial=1) <= 1:
             return self
-        k = parts[split]
-        step = np.repeat(split, k - 1)  # the step each new sample lies in, and its j-th of k parts
-        j = np.arange(len(step)) - np.repeat(np.cumsum(k - 1) - (k - 1), k - 1) + 1
-        extra = self.s[step] + (self.s[step + 1] - self.s[step]) * j / np.repeat(k, k - 1)
-        return replace(self.resample(np.union1d(self.s, extra)), start=self.start)
+        return replace(self.resample(split(self.s, parts)), start=self.start)
 
     def time(self, step: int) -> float:
         """When sample ``step`` is reached in the point's cycle [s]."""
@@ -98,14 +92,17 @@ class CyclePlanner:
 
     ``robot`` the task's robot, ``step`` the largest displacement of any body point between two
     samples [m] (``ptp_step`` in PTP motions, default the same), ``reach`` ``(6,)`` [m] each
-    joint's reach (:attr:`vjsim.scene.CellModel.reach`).
+    joint's reach (:attr:`vjsim.scene.CellModel.reach`); ``sample_time`` [s], if given, the
+    longest time between two samples as well.
     """
 
-    def __init__(self, task: Task, robot: Robot, geometry: LiftGeometry, step: float, reach: np.ndarray, ptp_step: float | None = None):
+    def __init__(self, task: Task, robot: Robot, geometry: LiftGeometry, step: float, reach: np.ndarray, ptp_step: float | None = None,
+                 sample_time: float | None = None):  # fmt: skip
         self.task = task
         self.robot = robot
         self.step = step
         self.ptp_step = step if ptp_step is None else ptp_step
+        self.sample_time = sample_time
         self.reach = np.asarray(reach, dtype=float)
         self.geometry = geometry
         self.T_flange_tcp = task.T_flange_tcp
@@ -122,7 +119,7 @@ class CyclePlanner:
             T = self.robot.fk(q) @ self.T_flange_tcp
             return Trajectory(motion, "PTP", q, T, np.diff(s) * profile.duration, holding, np.full(len(s), opening), s=s, resample=at, duration=profile.duration)
 
-        return at(_even(profile, max(int(np.ceil(np.abs(delta) @ self.reach / self.ptp_step)), 1)))
+        return at(self._even(profile, max(int(np.ceil(np.abs(delta) @ self.reach / self.ptp_step)), 1)))
 
     def fingers(self, motion: str, q: np.ndarray, T_tcp: np.ndarray, start: float, end: float, seat: float | None) -> Trajectory:
         """The fingers opening or closing from ``start`` to ``end`` [m] in the gripper's time with the
@@ -135,7 +132,7 @@ class CyclePlanner:
             return Trajectory(motion, "GRIPPER", np.repeat(q[None], n, axis=0), np.repeat(T_tcp[None], n, axis=0), np.diff(s) * duration, True,
                               start + s * (end - start), seat=seats, s=s, resample=at, duration=duration)  # fmt: skip
 
-        return at(np.linspace(0.0, 1.0, max(int(np.ceil(abs(end - start) / self.step)), 1) + 1))
+        return at(np.linspace(0.0, 1.0, max(int(np.ceil(abs(end - start) / self.step)), int(self._pieces(duration)), 1) + 1))
 
     def lift_profile(self, point: ProgramPoint) -> Profile:
         """The LIN timing of a point's lift (and descent): :func:`lift_profile`."""
@@ -165,7 +162,7 @@ class CyclePlanner:
                               duration=profile.duration)  # fmt: skip
 
         n = max(int(np.ceil((self.task.lift_height + abs(a1 - a0) * self.reach[-1]) / self.step)), 1)
-        s = _even(profile, n)
+        s = self._even(profile, n)
         if not reverse:  # the optimiser's samples, exactly (even samples that nearly coincide give way)
             near = np.abs(s[:, None] - exact[None, :]).min(axis=1) < 1e-9
             s = np.union1d(s[~near], exact)
@@ -205,6 +202,17 @@ class CyclePlanner:
         cycle.lift = cycle.motions[3]
         return cycle
 
+    def _even(self, profile: Profile, n: int) -> np.ndarray:
+        """:func:`_even`, with each step split into equal parts no longer than :attr:`sample_time` (if set)."""
+        s = _even(profile, n)
+        return split(s, self._pieces(np.diff(s) * profile.duration))
+
+    def _pieces(self, duration: np.ndarray) -> np.ndarray:
+        """Into how many equal times each of ``duration`` [s] must be cut for :attr:`sample_time` (at least 1; 1 without)."""
+        if self.sample_time is None:
+            return np.ones(np.shape(duration), dtype=int)
+        return np.maximum(np.ceil(np.asarray(duration) / self.sample_time * (1 - 1e-9)), 1).astype(int)
+
     def retreat(self, q_from: np.ndarray, start: float) -> Trajectory:
         """The PTP home after the last point, fingers open, ``start`` [s] into that point's cycle."""
         return replace(self.ptp("retreat", q_from, self.robot.home, holding=False, opening=self.stroke), start=start)
@@ -229,6 +237,18 @@ def lift_profile(task: Task, turn: float) -> Profile:
     m = task.motion
     acceleration = np.array([m.cp_acceleration, m.ori_acceleration])
     return path_profile(np.array([task.lift_height, turn]), np.array([m.cp_speed, m.ori_speed]), acceleration, acceleration / JERK_TIME)
+
+
+def split(s: np.ndarray, parts: np.ndarray) -> np.ndarray:
+    """Fractions ``s`` ``(n,)`` with interval i split into ``parts[i]`` ``(n − 1,)`` equal parts."""
+    parts = np.asarray(parts)
+    cut = np.flatnonzero(parts > 1)
+    if not cut.size:
+        return s
+    k = parts[cut]
+    step = np.repeat(cut, k - 1)  # the step each new sample lies in, and its j-th of k parts
+    j = np.arange(len(step)) - np.repeat(np.cumsum(k - 1) - (k - 1), k - 1) + 1
+    return np.union1d(s, s[step] + (s[step + 1] - s[step]) * j / np.repeat(k, k - 1))
 
 
 def _even(profile: Profile, n: int) -> np.ndarray:

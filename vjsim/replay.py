@@ -1,28 +1,31 @@
 """Replay of a program in the MuJoCo cell, with the checks that prove it.
 
 The motions are those of :mod:`vjsim.cycle` (approach, descend, grip, lift, place, release,
-retreat), sampled so that no body point moves more than the *stride* between two samples (the
-step plus the motion kind's :data:`LOOKAHEAD`; :meth:`Replayer.sampled`, by the bound of
-:meth:`~vjsim.scene.CellModel.travel`) and at most :data:`JOINT_SAMPLE` apart in time. The joint
-checks read every sample. MuJoCo poses only as
+retreat), sampled so that no *slot* travels more than its *stride* between two samples
+(:meth:`Replayer.sampled`, by the bounds of :meth:`Replayer.travel`) and at most
+:data:`JOINT_SAMPLE` apart in time. A slot is a moving body (the arm's links, the gripper, the
+fingers, the held tube) against everything that stands still, or a pair of moving bodies that
+MuJoCo collides; each moving body's MuJoCo margin is the clearance plus its lookahead
+(:data:`LOOKAHEAD` by motion kind for the tool, which goes down among the tubes;
+:data:`LOOKAHEAD_ARM` for the links), a slot's margin the larger of its bodies', and its stride
+its margin less the reserve (below). The joint checks read every sample. MuJoCo poses only as
 many of them as the distances require (:meth:`Replayer.measure`): at a measured sample the
 replay poses the arm, the fingers and the held tube, runs MuJoCo's kinematics and collision
-detection, and keeps the model's TCP, every pair closer than the clearance, and the nearest
-distance of a moving body to a fixed one and to another moving one. Every collider carries the
-clearance plus the lookahead as its margin, so every pair not reported is at least that far
-apart. The registered checks of :mod:`vjsim.checks` then judge each motion and point. Points the
-optimiser could not make admissible fail as ``not_admissible`` and are not run.
+detection, and keeps the model's TCP, every pair closer than the clearance, and each slot's
+nearest reported distance; a slot with none reported is at least its margin apart. The
+registered checks of :mod:`vjsim.checks` then judge each motion and point. Points the optimiser
+could not make admissible fail as ``not_admissible`` and are not run.
 
-Why nothing passes through between two measured samples a and b: every body point travels at most
-Λ between them (the sum of the steps' bounds), so at any instant it is within x of where it was at
-a and Λ − x of where it is at b. A pair of which one body moves, at distances d_a and d_b, is then
-at least max(d_a − x, d_b − Λ + x) ≥ (d_a + d_b − Λ)/2 apart; a pair of moving bodies at least
-(d_a + d_b)/2 − Λ. The replay measures b as far on as keeps both at least the *reserve*,
-clearance − step (:meth:`Replayer._bound`), and at most the step on where they are closer
-than that allows (where a pair is within the clearance already, which is a failure); with the
-defaults, clearance = step = 1 mm, the reserve is 0: nothing touches in between. Without a
-lookahead (a cell whose margin is the clearance) every sample is measured, at most a step apart:
-the same guarantee, at many more samples. :func:`replay_program` refuses a clearance below the step.
+Why nothing passes through between two measured samples a and b: every point of a slot travels at
+most Λ between them (the sum of the steps' bounds: a body's against the world, a pair's the one
+relative to the other), so at any instant the slot's pair is at least max(d_a − x, d_b − Λ + x) ≥
+(d_a + d_b − Λ)/2 apart, d_a and d_b its distances at the ends. The replay measures b as far on as
+keeps every slot at least the *reserve*, clearance − step (:meth:`Replayer._allowance`), or no
+farther on than the step of any body point (where a pair is within the clearance already, which
+is a failure, or the held tube is still seated); with the defaults, clearance = step = 1 mm, the
+reserve is 0: nothing touches in between. Without a lookahead (a cell whose margin is the
+clearance) every sample is measured, at most a step apart: the same guarantee, at many more
+samples. :func:`replay_program` refuses a clearance below the step.
 """
 
 from __future__ import annotations
@@ -62,11 +65,15 @@ MIN_STEP = 1e-5  # [m] the finest sampling accepted
 CHUNKS_PER_WORKER = 4
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
+UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
-# [m] by motion kind, how much farther than the clearance MuJoCo's margin sees: measured samples lie up
-# to the step plus this apart. Far in free space (PTP); short among the tubes (LIN, gripper), where
-# every tube within the margin is a pair for MuJoCo's narrow phase, and the distances are short anyway.
+# [m] by motion kind, how much farther than the clearance MuJoCo's margin sees for the bodies that go
+# down among the tubes (the gripper and the held tube, :attr:`~vjsim.scene.CellModel.tool`): they travel
+# up to the step plus this between measured samples. Far in free space (PTP); short among the tubes
+# (LIN, gripper), where every tube within the margin is a pair for MuJoCo's narrow phase, and the
+# distances are short anyway.
 LOOKAHEAD = {"PTP": 8e-3, "LIN": 2e-3, "GRIPPER": 2e-3}
+LOOKAHEAD_ARM = 8e-3  # [m] the same for the arm's links, in every motion: they keep clear of the tubes, so a far margin costs few pairs
 
 
 @dataclass
@@ -89,15 +96,15 @@ class Replay:
 @dataclass
 class Sample:
     """What MuJoCo measured at one sample: the TCP ``(3,)`` [m] and ``(9,)``, the pairs closer than
-    the clearance with their distances [m], and the nearest distances [m] (capped at the margin)
-    of a moving body to a fixed one and of two moving bodies; ``seated``: the held tube still on
-    (or just above) the floor it stood on (that pair is let be)."""
+    the clearance with their distances [m], the nearest distance [m] of each *slot* that MuJoCo
+    reported a pair of (:meth:`Replayer.look`: a moving body to anything that stands still, or two
+    moving bodies; the others keep at least their margin); ``seated``: the held tube still on (or
+    just above) the floor it stood on (that pair is let be)."""
 
     tcp_pos: np.ndarray
     tcp_rot: np.ndarray
     close: list[tuple[tuple[str, str], float]]
-    to_fixed: float
-    to_moving: float
+    near: dict[int, float]
     seated: bool
 
 
@@ -109,23 +116,32 @@ class Replayer:
         self.robot = robot
         self.step = step
         self.standing = np.ones(cell.task.n_points, dtype=bool)
-        self.lookahead = max(LOOKAHEAD.values())
+        self.kind = "PTP"
         self._adopt(cell)
-        strides = {kind: self._margin(lookahead) - self.reserve for kind, lookahead in LOOKAHEAD.items()}  # (as look sets them)
-        self.planner = CyclePlanner(cell.task, robot, geometry, min(strides["LIN"], strides["GRIPPER"]), cell.reach, ptp_step=strides["PTP"])
+        strides = {kind: self._margins(kind).min() - self.reserve for kind in LOOKAHEAD}
+        self.planner = CyclePlanner(cell.task, robot, geometry, min(strides["LIN"], strides["GRIPPER"]), cell.reach, ptp_step=strides["PTP"], sample_time=JOINT_SAMPLE)
 
-    def look(self, lookahead: float) -> None:
-        """MuJoCo's margin from now on: the clearance plus ``lookahead`` [m] (at most the cell's), and
-        with it the stride [m], the longest travel between measured samples (nothing within the
-        margin at either end)."""
-        self.lookahead = lookahead
-        self.margin = self._margin(lookahead)
-        self.model.geom_margin[self.colliders] = self.margin
-        self.stride = self.margin - self.reserve
+    def look(self, kind: str) -> None:
+        """MuJoCo's margins for motions of ``kind`` from now on (:meth:`_margins` for the moving bodies'
+        colliders, the clearance for the rest: a pair's margin is the larger of its two), and with
+        them each slot's margin (``slot_margin`` ``(S,)`` [m]: what the slot's pairs are known to
+        keep when MuJoCo reports none) and stride (``slot_stride`` [m], the longest travel of the
+        slot between two samples of a trajectory; the bodies' alone, ``stride`` ``(K,)``). The
+        slots: each moving body (:attr:`~vjsim.scene.CellModel.corners`' order) against what stands
+        still, then each pair of moving bodies (``pairs``)."""
+        self.kind = kind
+        margin = self._margins(kind)
+        self.model.geom_margin[self.colliders] = np.where(self.mover[self.colliders] >= 0, margin[self.mover[self.colliders]], self.clearance)
+        self.slot_margin = np.concatenate([margin, np.maximum(margin[self.pairs[:, 0]], margin[self.pairs[:, 1]])])
+        self.slot_stride = self.slot_margin - self.reserve
+        self.stride = self.slot_stride[: len(margin)]
+        self.margins, self.per_stride = self.slot_margin.tolist(), (1.0 / self.slot_stride).tolist()  # (plain Python: read per sample)
 
-    def _margin(self, lookahead: float) -> float:
-        """MuJoCo's margin [m] for ``lookahead`` [m]: the clearance plus it, at most the cell's."""
-        return min(self.clearance + lookahead, self.cell.margin)
+    def _margins(self, kind: str) -> np.ndarray:
+        """Each moving body's MuJoCo margin [m] ``(K,)`` in motions of ``kind``: the clearance plus its
+        lookahead (:data:`LOOKAHEAD` for the tool, :data:`LOOKAHEAD_ARM` for the arm), at most the cell's."""
+        lookahead = np.where(self.cell.tool, LOOKAHEAD[kind], LOOKAHEAD_ARM)
+        return np.minimum(self.clearance + lookahead, self.cell.margin)
 
     def _adopt(self, cell: CellModel) -> None:
         """Replay in ``cell`` from now on (a new cell has a larger tube pool)."""
@@ -136,8 +152,16 @@ class Replayer:
         self.clearance = cell.clearance
         self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
         self.colliders = np.flatnonzero((cell.model.geom_contype > 0) | (cell.model.geom_conaffinity > 0))
-        self.look(self.lookahead)
-        self.moving = cell.moving_geoms.tolist()  # (plain Python: read per contact)
+        self.mover = cell.geom_mover
+        bodies = len(cell.chain) + 1
+        self.pairs = cell.moving_pairs
+        slot = np.full((bodies + 1, bodies + 1), UNPAIRED)  # by the two geoms' movers + 1 (0: standing still)
+        slot[0, 0] = -1  # neither moves: no slot
+        slot[0, 1:] = slot[1:, 0] = np.arange(bodies)
+        slot[self.pairs[:, 0] + 1, self.pairs[:, 1] + 1] = slot[self.pairs[:, 1] + 1, self.pairs[:, 0] + 1] = bodies + np.arange(len(self.pairs))
+        self.slot_of, self.mover_of = slot.tolist(), (self.mover + 1).tolist()  # (plain Python: read per contact)
+        self.every = cell.margin <= cell.clearance  # no lookahead: every sample measured, a step apart
+        self.look(self.kind)
         self.carried = {int(g) for g in cell.carried_geoms}
         self.slices = cell.qpos_slices
         self.slot_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
@@ -146,27 +170,42 @@ class Replayer:
         self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
     def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray, np.ndarray]:
-        """``t`` resampled (:meth:`_resampled`), its travel per step ``(n − 1,)`` [m]
-        (:meth:`vjsim.scene.CellModel.travel`), and the grid points ``(P,)`` whose standing tube it
-        comes within the margin of, anywhere between its samples (:meth:`vjsim.scene.CellModel.tubes_near`
-        at the margin plus the stride)."""
+        """``t`` resampled (:meth:`_resampled`), each slot's travel per step ``(n − 1, S)`` [m]
+        (:meth:`travel`), and the grid points ``(P,)`` whose standing tube it comes within the
+        margin of, anywhere between its samples (:meth:`vjsim.scene.CellModel.tubes_near` at each
+        body's margin plus its stride)."""
         t, poses, travel = self._resampled(t)
-        return t, travel, self.cell.tubes_near(*poses, within=self.margin + self.stride)
+        return t, travel, self.cell.tubes_near(*poses, within=self.slot_margin[: len(self.stride)] + self.stride)
 
     def _resampled(self, t: Trajectory, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
         """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
-        body point travels more than the stride in a step, nor does a step last longer than :data:`JOINT_SAMPLE`; its
-        :meth:`~vjsim.scene.CellModel.motion_poses` and travel."""
+        slot travels more than its stride in a step, nor does a step last longer than :data:`JOINT_SAMPLE`; its
+        :meth:`~vjsim.scene.CellModel.motion_poses` and :meth:`travel`."""
         if parts is not None:
             t = t.refined(parts)
         for _ in range(MAX_REFINE):
             poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
-            travel = self.cell.travel(*poses)
-            parts = np.maximum(np.ceil(travel / self.stride * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
+            travel = self.travel(*poses)
+            parts = np.maximum(np.ceil((travel / self.slot_stride).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
         return t, poses, travel
+
+    def travel(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """Each slot's travel [m] ``(n − 1, S)`` between consecutive samples of
+        :meth:`~vjsim.scene.CellModel.motion_poses` ``pos``, ``rot``: a moving body's
+        (:meth:`~vjsim.scene.CellModel.travel`; 0 for the held tube while it waits, unheld, far
+        below the cell), then a pair's: the sum of its two bodies' for a pair with an arm link
+        (their margin is the arm's, long), and for two of the tool's bodies (the fingers, on the
+        one housing) the one's in the other's frame (:meth:`~vjsim.scene.CellModel.relative_travel`),
+        which their sum would overstate by the whole tool's motion."""
+        travel = np.zeros((len(pos) - 1, len(self.stride)))
+        travel[:, : pos.shape[1]] = self.cell.travel(pos, rot)
+        pairs = travel[:, self.pairs[:, 0]] + travel[:, self.pairs[:, 1]]
+        tool = np.flatnonzero(self.cell.tool[self.pairs].all(axis=1) & (self.pairs[:, 1] < pos.shape[1]))
+        pairs[:, tool] = self.cell.relative_travel(pos, rot, self.pairs[tool])
+        return np.concatenate([travel, pairs], axis=1)
 
     def place_tubes(self, near: np.ndarray) -> None:
         """Fill the tube slots with the standing tubes of ``near`` ``(P,)`` bool (the pool grows where
@@ -185,7 +224,7 @@ class Replayer:
 
     def measure(self, t: Trajectory, travel: np.ndarray, near: np.ndarray) -> MotionRecord:
         """Pose samples of ``t`` in MuJoCo, with the standing tubes ``near`` it in the tube slots,
-        until consecutive measured samples are close enough for their distances (:meth:`_bound`),
+        until consecutive measured samples are close enough for their distances (:meth:`_allowance`),
         refining ``t`` where they are not; the TCP and the pairs within the clearance there."""
         self.place_tubes(near)
         measured: dict[float, Sample] = {}  # by the sample's fraction s of the motion (refining keeps the samples it has)
@@ -194,26 +233,30 @@ class Replayer:
             if parts.max(initial=1) <= 1 or attempt == MAX_REFINE:
                 break
             if attempt == MAX_REFINE - 1:  # the last refinement: to the step, as if no distance were known
-                parts = np.where(parts > 1, np.ceil(travel / self.step * (1 - 1e-9)).astype(int), 1)
+                parts = np.where(parts > 1, np.ceil(travel.max(axis=1) / self.step * (1 - 1e-9)).astype(int), 1)
             t, _, travel = self._resampled(t, np.maximum(parts, 1))
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
         for i, sample in zip(chosen, samples):
             for pair, dist in sample.close:
                 proximity.add(pair, int(i), dist)
-        cum = np.concatenate([[0.0], np.cumsum(travel)])
+        cum = np.concatenate([[0.0], np.cumsum(travel[:, : len(self.stride)].max(axis=1))])
         return MotionRecord(t, np.array([x.tcp_pos for x in samples]), np.array([x.tcp_rot for x in samples]).reshape(-1, 3, 3), proximity, self.clearance,
                             self.jnt_range, np.diff(cum[chosen]), self.robot, self.cell.task.motion, np.array(chosen))  # fmt: skip
 
     def _walk(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
         """Measure samples of ``t`` from its first to its last, each as far on as the last one's
-        distances allow (:meth:`_bound`; ``measured`` keeps them, by s), and shorter where the far
-        end turns out closer; the samples measured in order, and how many parts each step ``(n − 1,)``
-        must be split into where even the next sample is too far."""
+        distances allow (:meth:`_allowance`; ``measured`` keeps them, by s), and shorter where the
+        far end turns out closer; the samples measured in order, and how many parts each step
+        ``(n − 1,)`` must be split into where even the next sample is too far. Without a
+        lookahead, every sample.
+
+        The walk goes by *strides*: a step's travel in strides is its largest over the slots of
+        each slot's ``travel`` ``(n − 1, S)`` [m] over its stride, so a walk of w strides moves
+        each slot by at most w of its strides. Samples no body point travels more than the step
+        between (the bodies' slots) are always close enough."""
         n, fractions = len(t.q), t.s.tolist()
-        cum = [0.0, *np.cumsum(travel).tolist()]  # (plain lists: this loop runs once per measured sample)
         parts = np.ones(n - 1, dtype=int)
-        known = [k for k, s in enumerate(fractions) if s in measured]
 
         def at(k: int) -> Sample:
             sample = measured.get(fractions[k])
@@ -221,32 +264,47 @@ class Replayer:
                 sample = measured[fractions[k]] = self._sample(t, k)
             return sample
 
+        if self.every:
+            for k in range(n):
+                at(k)
+            return list(range(n)), parts
+        cum = [0.0, *np.cumsum((travel / self.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
+        moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
+        known = [k for k, s in enumerate(fractions) if s in measured]
+
+        def farthest(i: int, reach: float) -> int:
+            return max(i + 1, bisect_right(cum, cum[i] + reach) - 1, bisect_right(moved, moved[i] + self.step * (1 + 1e-9)) - 1)
+
         i, here, chosen = 0, at(0), [0]
         while i < n - 1:
-            j = max(i + 1, bisect_right(cum, cum[i] + max(self._bound(here, here), self.step)) - 1)
             later = bisect_right(known, i)
-            j = min(j, n - 1, known[later] if later < len(known) else n - 1)
+            j = min(farthest(i, self._allowance(here, here)), n - 1, known[later] if later < len(known) else n - 1)
             while True:
                 there = at(j)
-                span, reach = cum[j] - cum[i], max(self._bound(here, there), self.step)
-                if span <= reach * (1 + 1e-9):
+                span, reach = cum[j] - cum[i], self._allowance(here, there)
+                if span <= reach * (1 + 1e-9) or moved[j] - moved[i] <= self.step * (1 + 1e-9):
                     break
                 if j == i + 1:
-                    parts[i] = int(np.ceil(span / reach))
+                    parts[i] = int(np.ceil(min(span / reach if reach > 0 else np.inf, (moved[j] - moved[i]) / self.step)))
                     break
-                j = max(i + 1, bisect_right(cum, cum[i] + reach) - 1)
+                j = farthest(i, reach)
             chosen.append(j)
             i, here = j, there
         return chosen, parts
 
-    def _bound(self, a: Sample, b: Sample) -> float:
-        """How far [m] any body point may travel between two samples ``a``, ``b`` so that no pair comes
-        closer than the reserve in between: a pair with distances d_a, d_b at the ends, of which one
-        body moves, keeps (d_a + d_b − travel)/2; both moving, (d_a + d_b)/2 − travel. 0 where the
-        held tube is still seated (the next sample then lies within the step)."""
+    def _allowance(self, a: Sample, b: Sample) -> float:
+        """How many strides (:meth:`_walk`) the bodies may travel between two samples ``a``, ``b`` so that
+        no pair comes closer than the reserve in between: a pair with distances d_a, d_b at the
+        ends keeps (d_a + d_b − travel)/2, so each slot may travel d_a + d_b − 2·reserve (a slot
+        with no pair reported at either end, 2 strides: its margin at both); none where the held
+        tube is still seated."""
         if a.seated or b.seated:
             return 0.0
-        return min(a.to_fixed + b.to_fixed - 2 * self.reserve, (a.to_moving + b.to_moving) / 2 - self.reserve)
+        best, margins = 2.0, self.margins
+        for slot in a.near.keys() | b.near.keys():
+            gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * self.reserve
+            best = min(best, gap * self.per_stride[slot])
+        return best
 
     def _sample(self, t: Trajectory, i: int) -> Sample:
         """Pose sample ``i`` of ``t`` in MuJoCo (the arm, the fingers and the held tube, or its park) and measure it."""
@@ -261,17 +319,18 @@ class Replayer:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         seated = t.seat is not None and t.seat[i] <= self.clearance * (1 + 1e-6)
-        sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], self.margin, self.margin, seated)
+        sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], {}, seated)
         if d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
             contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
-            moving, carried, floor = self.moving, self.carried, cell.floor_geom
+            near, slot_of, mover_of, carried, floor = sample.near, self.slot_of, self.mover_of, self.carried, cell.floor_geom
             for dist, (g1, g2) in zip(contacts.dist[: d.ncon].tolist(), contacts.geom[: d.ncon].tolist()):  # (a few: plain Python is quicker than numpy)
                 if seated and floor in (g1, g2) and (g1 in carried or g2 in carried):
                     continue  # the gripped tube still standing on (or just above) the floor it stood on
-                if moving[g1] and moving[g2]:
-                    sample.to_moving = min(sample.to_moving, dist)
-                else:
-                    sample.to_fixed = min(sample.to_fixed, dist)
+                slot = slot_of[mover_of[g1]][mover_of[g2]]
+                if slot == UNPAIRED:
+                    raise RuntimeError(f"MuJoCo measured {self.cell.geom_name(g1)} against {self.cell.geom_name(g2)}, a pair CellModel.moving_pairs leaves out")
+                if slot >= 0 and dist < near.get(slot, self.margins[slot]):  # (two geoms that stand still keep their distance: no slot)
+                    near[slot] = dist
                 if dist < self.clearance:
                     sample.close.append(((self._name(g1), self._name(g2)), dist))
         return sample
@@ -284,7 +343,7 @@ class Replayer:
     def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
         """Measure a trajectory (:meth:`measure`), run every motion check and record its summary (the
         samples measured in MuJoCo and the longest travel between two); returns its last joint values."""
-        self.look(LOOKAHEAD[trajectory.kind])
+        self.look(trajectory.kind)
         record = self.measure(*self.sampled(trajectory))
         t = record.trajectory
         known = len(report.failures)
@@ -322,7 +381,7 @@ def replay_cell(task: Task, robot: Robot, clearance: float | None = None, meshes
     task's) plus the largest :data:`LOOKAHEAD` as their margin (a cell with a smaller margin is
     replayed with samples closer together: with the clearance alone, at most a step apart)."""
     clearance = task.scene.clearance if clearance is None else clearance
-    return build_cell(task, robot, visuals=False, meshes=meshes, clearance=clearance, margin=clearance + max(LOOKAHEAD.values()))
+    return build_cell(task, robot, visuals=False, meshes=meshes, clearance=clearance, margin=clearance + max(*LOOKAHEAD.values(), LOOKAHEAD_ARM))
 
 
 def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: CellModel | None = None, task: Task | None = None,

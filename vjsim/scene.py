@@ -82,8 +82,7 @@ class CellModel:
     [m]: for each joint, the largest distance from its axis' anchor of any point it carries
     (links, gripper, held tube), so that a joint step Δq moves no point more than Σ|Δq_j|·reach_j;
     ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``chain`` the
-    arm's and gripper's moving bodies, parents first, and ``tube_radius`` [m] the held tube's
-    farthest point from its centre (for :meth:`travel`); ``clearance`` [m] the distance every pair
+    arm's and gripper's moving bodies, parents first; ``clearance`` [m] the distance every pair
     must keep; ``margin`` [m] (≥ the clearance) the MuJoCo margin every collider carries: MuJoCo
     reports each pair closer than it, with its distance; ``meshes`` whether the robot is its
     mesh model (as built, for :meth:`with_pool`).
@@ -108,7 +107,6 @@ class CellModel:
     reach: np.ndarray
     floor_geom: int
     chain: tuple[ChainBody, ...]
-    tube_radius: float
     clearance: float
     margin: float
     meshes: bool
@@ -145,14 +143,31 @@ class CellModel:
         return pos, rot
 
     def travel(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        """The largest travel [m] ``(n − 1,)`` of any collider point of the moving bodies (the held
-        tube too, while held) between consecutive samples of :meth:`motion_poses` ``pos``, ``rot``:
-        a body point at distance r from its origin moves by at most |Δx| + ‖ΔR·p‖ ≤ |Δx| + 2 sin(θ/2)·r,
-        and 2 sin(θ/2) = ‖ΔR‖_F / √2."""
-        radius = np.array([link.radius for link in self.chain] + [self.tube_radius])[: pos.shape[1]]
-        chord = np.linalg.norm(np.diff(rot, axis=0), axis=(-2, -1)) / np.sqrt(2.0)
-        moved = np.linalg.norm(np.diff(pos, axis=0), axis=-1) + chord * radius
-        return moved.max(axis=-1, initial=0.0)
+        """The largest travel [m] ``(n − 1, K)`` of any collider point of each of the moving bodies
+        (the held tube too, while held) between consecutive samples of :meth:`motion_poses`
+        ``pos``, ``rot`` ``(n, K, …)`` (:func:`rigid_travel`)."""
+        return rigid_travel(pos, rot, self.corners[: pos.shape[1]])
+
+    def relative_travel(self, pos: np.ndarray, rot: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """The largest travel [m] ``(n − 1, Q)`` of any collider point of body c in the frame of body
+        b (what changes their distance) for ``pairs`` ``(Q, 2)`` of indices (b, c) into
+        :meth:`motion_poses` ``pos``, ``rot``."""
+        b, c = pairs.T
+        R_b = np.swapaxes(rot[:, b], -1, -2)
+        local = np.matmul(R_b, (pos[:, c] - pos[:, b])[..., None])[..., 0]
+        return rigid_travel(local, np.matmul(R_b, rot[:, c]), self.corners[c])
+
+    @cached_property
+    def corners(self) -> np.ndarray:
+        """The corners of each moving body's collider boxes (MuJoCo's ``geom_aabb``), in the body
+        ``(K, m, 3)`` [m], :attr:`chain`'s order and the held tube last (padded with the origin)."""
+        sc = self.task.scene
+        tube = np.array(np.meshgrid(*[[-h, h] for h in (sc.tube_radius, sc.tube_radius, sc.tube_height / 2)], indexing="ij")).reshape(3, -1).T
+        bodies = [link.corners for link in self.chain] + [tube]
+        out = np.zeros((len(bodies), max(len(c) for c in bodies), 3))
+        for k, c in enumerate(bodies):
+            out[k, : len(c)] = c
+        return out
 
     @property
     def slot_park(self) -> np.ndarray:
@@ -164,8 +179,46 @@ class CellModel:
         """``(G,)`` bool: the geoms of bodies that move (on a joint: the arm, the gripper, the held
         tube). A tube slot stands still during a motion, though MuJoCo gives mocap bodies a weld id
         of their own."""
+        return self.geom_mover >= 0
+
+    @cached_property
+    def tool(self) -> np.ndarray:
+        """``(K,)`` bool over :attr:`corners`: the bodies that go down among the tubes (the gripper's and the held tube)."""
+        names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, link.body) for link in self.chain]
+        return np.array([name in GRIPPER_BODIES for name in names] + [True])
+
+    @cached_property
+    def moving_pairs(self) -> np.ndarray:
+        """The pairs of moving bodies ``(Q, 2)`` (indices into :attr:`corners`, the first the lower)
+        that MuJoCo may collide: some of their colliders' contype and conaffinity match, and the
+        pair is neither excluded nor filtered (bodies welded together, or a body and the one it
+        hangs from, as MuJoCo's ``filterBodyPair``)."""
         m = self.model
-        return (m.body_weldid[m.geom_bodyid] > 0) & (m.body_mocapid[m.geom_bodyid] < 0)
+        bodies = [link.body for link in self.chain] + [self.carried_body]
+        weld = m.body_weldid
+        parent = weld[m.body_parentid[weld]]
+        excluded = set(m.exclude_signature.tolist())
+        filterparent = not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
+        pairs = []
+        for i, a in enumerate(bodies):
+            for j in range(i + 1, len(bodies)):
+                b = bodies[j]
+                if weld[a] == weld[b] or ((min(a, b) << 16) + max(a, b)) in excluded:
+                    continue
+                if filterparent and weld[a] and weld[b] and (weld[a] == parent[b] or weld[b] == parent[a]):
+                    continue
+                if any(m.geom_contype[g] & m.geom_conaffinity[h] or m.geom_contype[h] & m.geom_conaffinity[g] for g in _colliders(m, a) for h in _colliders(m, b)):
+                    pairs.append((i, j))
+        return np.array(pairs, dtype=int).reshape(-1, 2)
+
+    @cached_property
+    def geom_mover(self) -> np.ndarray:
+        """``(G,)`` int: each geom's moving body, as an index into :attr:`corners` (the chain, then
+        the held tube); −1 for the geoms that stand still (:attr:`moving_geoms`)."""
+        mover = np.full(self.model.ngeom, -1)
+        for k, body in enumerate([link.body for link in self.chain] + [self.carried_body]):
+            mover[self.model.geom_bodyid == body] = k
+        return mover
 
     @cached_property
     def T_base_box(self) -> np.ndarray:
@@ -183,9 +236,10 @@ class CellModel:
         radius = np.concatenate([link.spheres[:, 3] for link in self.chain] + [tube_radius])
         return np.concatenate(body), local, radius
 
-    def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float) -> np.ndarray:
-        """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] of a collider of
-        the moving bodies at some sample of :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
+    def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray) -> np.ndarray:
+        """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] (or per body
+        ``(K,)``, :attr:`corners`' order) of a collider of the moving bodies at some sample of
+        :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
         collider is taken as its bounding sphere, and each tube's neighbourhood as a rectangle.
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
@@ -194,7 +248,9 @@ class CellModel:
         """
         body, local, radius = self._spheres
         keep = body < pos.shape[1]
-        body, local, radius = body[keep], local[keep], radius[keep] + within * (1 + 1e-6) + 1e-9
+        within = np.broadcast_to(np.asarray(within, dtype=float), (len(self.chain) + 1,))
+        body, local = body[keep], local[keep]
+        radius = radius[keep] + within[body] * (1 + 1e-6) + 1e-9
         centres = pos[:, body] + np.einsum("nkij,kj->nki", rot[:, body], local)
         task, sc = self.task, self.task.scene
         C = self.T_base_box
@@ -329,6 +385,29 @@ def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotations ``(n, 3, 3)`` by ``angle`` ``(n,)`` [rad] about the unit ``axis`` ``(3,)`` (Rodrigues)."""
     K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     return np.eye(3) + np.multiply.outer(np.sin(angle), K) + np.multiply.outer(1.0 - np.cos(angle), K @ K)
+
+
+def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """How far [m] ``(n − 1, K)`` any point of each of K rigid bodies' boxes moves between
+    consecutive poses, positions ``pos`` ``(n, K, 3)`` and rotations ``rot`` ``(n, K, 3, 3)``,
+    the boxes given by their corners ``(K, m, 3)`` in the body.
+
+    A point p of the body moves by at most |Δx| + ‖(Q − I)·p‖, where Q = R_kᵀ·R_(k+1) turns by θ
+    about the unit axis u (in the body): ‖(Q − I)·p‖ = 2 sin(θ/2)·|p⊥|, p⊥ the part of p across u,
+    and over a box |p⊥| peaks at a corner (it is convex in p). A tool turning about its own axis
+    then moves by its width, not its length. Where θ exceeds 90° the axis is taken as unknown
+    (the corners' distance from the origin)."""
+    Q = np.matmul(np.swapaxes(rot[:-1], -1, -2), rot[1:])
+    trace = Q[..., 0, 0] + Q[..., 1, 1] + Q[..., 2, 2]
+    chord = np.sqrt(np.maximum(2.0 * (3.0 - trace), 0.0) / 2.0)  # 2 sin(θ/2) = ‖Q − I‖_F / √2, and ‖Q − I‖_F² = 2 (3 − tr Q)
+    w = np.stack([Q[..., 2, 1] - Q[..., 1, 2], Q[..., 0, 2] - Q[..., 2, 0], Q[..., 1, 0] - Q[..., 0, 1]], axis=-1)  # 2 sin θ · u
+    u = w / np.maximum(np.sqrt(np.sum(w * w, axis=-1, keepdims=True)), 1e-300)
+    square = np.sum(corners * corners, axis=-1)  # (K, m)
+    along = np.matmul(corners, u[..., None])[..., 0]  # (n − 1, K, m)
+    across = np.sqrt(np.maximum(square - along * along, 0.0)).max(axis=-1, initial=0.0)
+    across = np.where(trace > 1.0, across, np.sqrt(square.max(axis=-1, initial=0.0)))  # cos θ = (tr Q − 1)/2 > 0
+    step = np.diff(pos, axis=0)
+    return np.sqrt(np.sum(step * step, axis=-1)) + chord * across
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -619,7 +698,6 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         reach=_reach(model, joints, float(np.hypot(sc.tube_height, sc.tube_radius)), tcp),
         floor_geom=geom_id("box_floor"),
         chain=_chain(model, carried_body),
-        tube_radius=float(np.hypot(sc.tube_height / 2, sc.tube_radius)),
         clearance=clearance,
         margin=margin,
         meshes=meshes,
@@ -628,13 +706,14 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
 
 @dataclass(frozen=True)
 class ChainBody:
-    """A moving body for :meth:`CellModel.body_poses`: its parent (index into the chain, −1: a body
+    """A moving body for :meth:`CellModel.body_poses`: its id ``body`` in the model, its parent (index into the chain, −1: a body
     welded to the world at ``p0``, ``R0``), its offset ``pos`` ``(3,)`` and ``rot`` ``(3, 3)`` in the
     parent, its joint (``kind`` hinge, slide or fixed; ``axis`` ``(3,)``; ``value`` the column of
-    the joint value: 0..5 the arm, 6, 7 the fingers), ``radius`` [m]: its farthest collider
-    point from its origin, and ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
+    the joint value: 0..5 the arm, 6, 7 the fingers), ``corners`` ``(m, 3)`` [m] the corners of its
+    colliders' boxes in the body, and ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
     the body [m], radius [m])."""
 
+    body: int
     parent: int
     p0: np.ndarray
     R0: np.ndarray
@@ -643,7 +722,7 @@ class ChainBody:
     kind: str
     axis: np.ndarray
     value: int
-    radius: float
+    corners: np.ndarray
     spheres: np.ndarray
 
 
@@ -660,8 +739,8 @@ def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
             j = int(model.body_jntadr[b])
             kind = "hinge" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "slide"
             axis, value = model.jnt_axis[j].copy(), columns[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)]
-        chain.append(ChainBody(moving.index(parent) if parent in moving else -1, data.xpos[parent].copy(), data.xmat[parent].reshape(3, 3).copy(),
-                               model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _radius(model, b), _spheres(model, b)))  # fmt: skip
+        chain.append(ChainBody(b, moving.index(parent) if parent in moving else -1, data.xpos[parent].copy(), data.xmat[parent].reshape(3, 3).copy(),
+                               model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _corners(model, b), _spheres(model, b)))  # fmt: skip
     return tuple(chain)
 
 
@@ -697,9 +776,8 @@ def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
 def _spheres(model: mujoco.MjModel, body: int) -> np.ndarray:
     """Bounding spheres ``(k, 4)`` of ``body``'s colliders: centre in the body [m], radius [m]; each
     collider's box (MuJoCo's ``geom_aabb``, in the geom's frame) covered by :func:`box_spheres`."""
-    geoms = [g for g in np.flatnonzero(model.geom_bodyid == body) if model.geom_contype[g] or model.geom_conaffinity[g]]
     out = [np.zeros((0, 4))]
-    for g in geoms:
+    for g in _colliders(model, body):
         centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
         offsets, radius = box_spheres(half)
         out.append(np.column_stack([model.geom_pos[g] + (centre + offsets) @ _matrix(model.geom_quat[g]).T, radius]))
@@ -720,7 +798,16 @@ def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return centres, np.full(len(centres), float(np.linalg.norm(half / n)))
 
 
-def _radius(model: mujoco.MjModel, body: int) -> float:
-    """Farthest collider point [m] of ``body`` from its origin."""
-    spheres = _spheres(model, body)
-    return float(np.max(np.linalg.norm(spheres[:, :3], axis=1) + spheres[:, 3], initial=0.0))
+def _corners(model: mujoco.MjModel, body: int) -> np.ndarray:
+    """Corners ``(8g, 3)`` [m] of ``body``'s collider boxes (MuJoCo's ``geom_aabb``, in the geom's frame), in the body."""
+    out = [np.zeros((0, 3))]
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+    for g in _colliders(model, body):
+        centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+        out.append(model.geom_pos[g] + (centre + signs * half) @ _matrix(model.geom_quat[g]).T)
+    return np.vstack(out)
+
+
+def _colliders(model: mujoco.MjModel, body: int) -> list[int]:
+    """``body``'s collision geoms."""
+    return [int(g) for g in np.flatnonzero(model.geom_bodyid == body) if model.geom_contype[g] or model.geom_conaffinity[g]]
