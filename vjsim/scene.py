@@ -159,15 +159,11 @@ class CellModel:
 
     @cached_property
     def corners(self) -> np.ndarray:
-        """The corners of each moving body's collider boxes (MuJoCo's ``geom_aabb``), in the body
-        ``(K, m, 3)`` [m], :attr:`chain`'s order and the held tube last (padded with the origin)."""
+        """The corners of a box around each moving body's colliders, in the body ``(K, 8, 3)`` [m]
+        (:attr:`chain`'s order, the held tube last)."""
         sc = self.task.scene
         tube = np.array(np.meshgrid(*[[-h, h] for h in (sc.tube_radius, sc.tube_radius, sc.tube_height / 2)], indexing="ij")).reshape(3, -1).T
-        bodies = [link.corners for link in self.chain] + [tube]
-        out = np.zeros((len(bodies), max(len(c) for c in bodies), 3))
-        for k, c in enumerate(bodies):
-            out[k, : len(c)] = c
-        return out
+        return np.stack([link.corners for link in self.chain] + [tube])
 
     @property
     def slot_park(self) -> np.ndarray:
@@ -390,7 +386,7 @@ def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """How far [m] ``(n − 1, K)`` any point of each of K rigid bodies' boxes moves between
     consecutive poses, positions ``pos`` ``(n, K, 3)`` and rotations ``rot`` ``(n, K, 3, 3)``,
-    the boxes given by their corners ``(K, m, 3)`` in the body.
+    the boxes given by their corners ``(K, m, 3)`` in the body (a box's points lie in their hull).
 
     A point p of the body moves by at most |Δx| + ‖(Q − I)·p‖, where Q = R_kᵀ·R_(k+1) turns by θ
     about the unit axis u (in the body): ‖(Q − I)·p‖ = 2 sin(θ/2)·|p⊥|, p⊥ the part of p across u,
@@ -404,8 +400,7 @@ def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.nd
     u = w / np.maximum(np.sqrt(np.sum(w * w, axis=-1, keepdims=True)), 1e-300)
     square = np.sum(corners * corners, axis=-1)  # (K, m)
     along = np.matmul(corners, u[..., None])[..., 0]  # (n − 1, K, m)
-    across = np.sqrt(np.maximum(square - along * along, 0.0)).max(axis=-1, initial=0.0)
-    across = np.where(trace > 1.0, across, np.sqrt(square.max(axis=-1, initial=0.0)))  # cos θ = (tr Q − 1)/2 > 0
+    across = np.sqrt(np.maximum(np.where(trace[..., None] > 1.0, square - along * along, square).max(axis=-1, initial=0.0), 0.0))  # cos θ = (tr Q − 1)/2 > 0
     step = np.diff(pos, axis=0)
     return np.sqrt(np.sum(step * step, axis=-1)) + chord * across
 
@@ -709,8 +704,8 @@ class ChainBody:
     """A moving body for :meth:`CellModel.body_poses`: its id ``body`` in the model, its parent (index into the chain, −1: a body
     welded to the world at ``p0``, ``R0``), its offset ``pos`` ``(3,)`` and ``rot`` ``(3, 3)`` in the
     parent, its joint (``kind`` hinge, slide or fixed; ``axis`` ``(3,)``; ``value`` the column of
-    the joint value: 0..5 the arm, 6, 7 the fingers), ``corners`` ``(m, 3)`` [m] the corners of its
-    colliders' boxes in the body, and ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
+    the joint value: 0..5 the arm, 6, 7 the fingers), ``corners`` ``(8, 3)`` [m] the corners of a box
+    around its colliders in the body, and ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
     the body [m], radius [m])."""
 
     body: int
@@ -799,13 +794,15 @@ def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _corners(model: mujoco.MjModel, body: int) -> np.ndarray:
-    """Corners ``(8g, 3)`` [m] of ``body``'s collider boxes (MuJoCo's ``geom_aabb``, in the geom's frame), in the body."""
-    out = [np.zeros((0, 3))]
+    """The 8 corners ``(8, 3)`` [m] of a box in ``body``'s frame around its collider boxes (MuJoCo's
+    ``geom_aabb``, in each geom's frame); all at the origin for a body without colliders."""
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    for g in _colliders(model, body):
-        centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-        out.append(model.geom_pos[g] + (centre + signs * half) @ _matrix(model.geom_quat[g]).T)
-    return np.vstack(out)
+    out = [model.geom_pos[g] + (model.geom_aabb[g, :3] + signs * model.geom_aabb[g, 3:]) @ _matrix(model.geom_quat[g]).T for g in _colliders(model, body)]
+    if not out:
+        return np.zeros((8, 3))
+    points = np.vstack(out)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return (lo + hi) / 2 + signs * (hi - lo) / 2
 
 
 def _colliders(model: mujoco.MjModel, body: int) -> list[int]:
