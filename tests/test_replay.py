@@ -358,11 +358,11 @@ def test_samples_spread_by_distance_find_what_samples_a_step_apart_find(clean, c
 
 def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
     """The joint checks' divided differences read samples no further apart than a controller's
-    interpolation cycle (and no body point a stride), wherever MuJoCo measures fewer."""
+    interpolation cycle (and no body point a stride, no pair two), wherever MuJoCo measures fewer."""
     from vjsim.replay import JOINT_SAMPLE
 
     replayer = _replayer(CELL, lookahead=True)
     for motion in replayer.planner.plan_point(0, clean.points[0], KR6.home).motions:
         replayer.look(motion.kind)
         t, travel, _ = replayer.sampled(motion)
-        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.slot_stride * (1 + 1e-9)), motion.motion
+        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.sampling * (1 + 1e-9)), motion.motion

@@ -125,8 +125,10 @@ class Replayer:
         """MuJoCo's margins for motions of ``kind`` from now on (:meth:`_margins` for the moving bodies'
         colliders, the clearance for the rest: a pair's margin is the larger of its two), and with
         them each slot's margin (``slot_margin`` ``(S,)`` [m]: what the slot's pairs are known to
-        keep when MuJoCo reports none) and stride (``slot_stride`` [m], the longest travel of the
-        slot between two samples of a trajectory; the bodies' alone, ``stride`` ``(K,)``). The
+        keep when MuJoCo reports none), stride (``slot_stride`` [m], its margin less the reserve;
+        the bodies' alone, ``stride`` ``(K,)``) and the longest travel of the slot between two
+        samples of a trajectory (``sampling`` [m]: a body's stride, so that no tube out of the pool
+        comes within the margin; a pair's two strides, what its margin at both ends allows). The
         slots: each moving body (:attr:`~vjsim.scene.CellModel.corners`' order) against what stands
         still, then each pair of moving bodies (``pairs``)."""
         self.kind = kind
@@ -135,6 +137,7 @@ class Replayer:
         self.slot_margin = np.concatenate([margin, np.maximum(margin[self.pairs[:, 0]], margin[self.pairs[:, 1]])])
         self.slot_stride = self.slot_margin - self.reserve
         self.stride = self.slot_stride[: len(margin)]
+        self.sampling = np.concatenate([self.stride, 2 * self.slot_stride[len(margin) :]])  # a pair's two bodies within their strides
         self.margins, self.per_stride = self.slot_margin.tolist(), (1.0 / self.slot_stride).tolist()  # (plain Python: read per sample)
 
     def _margins(self, kind: str) -> np.ndarray:
@@ -179,14 +182,14 @@ class Replayer:
 
     def _resampled(self, t: Trajectory, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
         """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
-        slot travels more than its stride in a step, nor does a step last longer than :data:`JOINT_SAMPLE`; its
+        slot travels more than its ``sampling`` in a step, nor does a step last longer than :data:`JOINT_SAMPLE`; its
         :meth:`~vjsim.scene.CellModel.motion_poses` and :meth:`travel`."""
         if parts is not None:
             t = t.refined(parts)
         for _ in range(MAX_REFINE):
             poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
             travel = self.travel(*poses)
-            parts = np.maximum(np.ceil((travel / self.slot_stride).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
+            parts = np.maximum(np.ceil((travel / self.sampling).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
