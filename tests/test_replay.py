@@ -1,6 +1,7 @@
 """The MuJoCo replay: a clean program passes; injected faults are caught at the right point, motion and bodies."""
 
 import dataclasses
+import re
 
 import mujoco
 import numpy as np
@@ -366,3 +367,25 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
         replayer.look(motion.kind)
         t, travel, _ = replayer.sampled(motion)
         assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.sampling * (1 + 1e-9)), motion.motion
+
+
+def test_a_pair_the_proof_does_not_follow_stops_the_replay():
+    """Where MuJoCo reports a pair of moving bodies outside :attr:`CellModel.moving_pairs` (the
+    proof would not bound its travel), the replay stops with an error naming the geoms: here the
+    folded arm's links, once their pair is taken out of the slots."""
+    from vjsim.replay import UNPAIRED
+
+    replayer = _replayer(CELL, lookahead=True)
+    motion = replayer.planner.ptp("approach", KR6.home, np.radians([0, -90, 155, 0, 90, 0]), holding=False, opening=0.002)
+    replayer.look(motion.kind)
+    links = len(replayer.stride)
+    reported = {s - links for k in range(len(motion.q)) for s in replayer._sample(motion, k).near if s >= links}
+    assert reported, "the folded arm brings two links within the margin"
+    for pair in reported:
+        a, b = replayer.pairs[pair] + 1
+        replayer.slot_of[a][b] = replayer.slot_of[b][a] = UNPAIRED
+    with pytest.raises(RuntimeError, match=r"MuJoCo measured (\S+) against (\S+), a pair CellModel.moving_pairs leaves out") as error:
+        replayer.measure(*replayer.sampled(motion))
+    geoms = [mujoco.mj_name2id(replayer.model, mujoco.mjtObj.mjOBJ_GEOM, name) for name in re.search(r"measured (\S+) against (\S+),", str(error.value)).groups()]
+    movers = tuple(sorted(int(replayer.cell.geom_mover[g]) for g in geoms))
+    assert movers in {tuple(replayer.pairs[pair]) for pair in reported}, (str(error.value), movers)
