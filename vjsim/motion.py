@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
@@ -81,8 +82,13 @@ class Profile:
     def spread(self, sigma: np.ndarray) -> np.ndarray:
         """Approximate times [s] ``(n,)`` at which σ reaches ``sigma`` (monotonic, exact at 0 and 1):
         to place samples evenly along the path (interpolated in a table of 1025 times)."""
+        return np.interp(sigma, *self._table)
+
+    @cached_property
+    def _table(self) -> tuple[np.ndarray, np.ndarray]:
+        """σ ``(1025,)`` at 1025 evenly spaced times [s] of the motion, and those times (a cycle's planner spreads by one profile several times)."""
         t = np.linspace(0.0, self.duration, 1025)
-        return np.interp(sigma, self.at(t)[0], t)
+        return self.at(t)[0], t
 
     def time_at(self, sigma: np.ndarray) -> np.ndarray:
         """The times [s] ``(n,)`` at which σ reaches ``sigma`` ``(n,)`` (σ rises monotonically):
