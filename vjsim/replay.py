@@ -68,8 +68,8 @@ JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint 
 UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
 # [m] by motion kind, how much farther than the clearance MuJoCo's margin sees for the bodies that go
-# down among the tubes (the gripper and the held tube, :attr:`~vjsim.scene.CellModel.tool`): they travel
-# up to the step plus this between measured samples. Far in free space (PTP); short among the tubes
+# down among the tubes (the gripper and the held tube, :attr:`~vjsim.scene.CellModel.tool`): their stride,
+# what they travel between two samples of a trajectory, is the step plus this. Far in free space (PTP); short among the tubes
 # (LIN, gripper), where every tube within the margin is a pair for MuJoCo's narrow phase, and the
 # distances are short anyway.
 LOOKAHEAD = {"PTP": 8e-3, "LIN": 2e-3, "GRIPPER": 2e-3}
@@ -236,7 +236,7 @@ class Replayer:
             if parts.max(initial=1) <= 1 or attempt == MAX_REFINE:
                 break
             if attempt == MAX_REFINE - 1:  # the last refinement: to the step, as if no distance were known
-                parts = np.where(parts > 1, np.ceil(travel.max(axis=1) / self.step * (1 - 1e-9)).astype(int), 1)
+                parts = np.where(parts > 1, np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int), 1)
             t, _, travel = self._resampled(t, np.maximum(parts, 1))
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
@@ -381,7 +381,7 @@ class Replayer:
 
 def replay_cell(task: Task, robot: Robot, clearance: float | None = None, meshes: bool = True) -> CellModel:
     """The cell a replay measures in: no visuals, colliders with the clearance [m] (default the
-    task's) plus the largest :data:`LOOKAHEAD` as their margin (a cell with a smaller margin is
+    task's) plus the largest lookahead (:data:`LOOKAHEAD`, :data:`LOOKAHEAD_ARM`) as their margin (a cell with a smaller margin is
     replayed with samples closer together: with the clearance alone, at most a step apart)."""
     clearance = task.scene.clearance if clearance is None else clearance
     return build_cell(task, robot, visuals=False, meshes=meshes, clearance=clearance, margin=clearance + max(*LOOKAHEAD.values(), LOOKAHEAD_ARM))

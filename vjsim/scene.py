@@ -162,8 +162,7 @@ class CellModel:
         """The corners of a box around each moving body's colliders, in the body ``(K, 8, 3)`` [m]
         (:attr:`chain`'s order, the held tube last)."""
         sc = self.task.scene
-        tube = np.array(np.meshgrid(*[[-h, h] for h in (sc.tube_radius, sc.tube_radius, sc.tube_height / 2)], indexing="ij")).reshape(3, -1).T
-        return np.stack([link.corners for link in self.chain] + [tube])
+        return np.stack([link.corners for link in self.chain] + [_box_corners(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))])
 
     @property
     def slot_park(self) -> np.ndarray:
@@ -395,7 +394,7 @@ def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.nd
     (the corners' distance from the origin)."""
     Q = np.matmul(np.swapaxes(rot[:-1], -1, -2), rot[1:])
     trace = Q[..., 0, 0] + Q[..., 1, 1] + Q[..., 2, 2]
-    chord = np.sqrt(np.maximum(2.0 * (3.0 - trace), 0.0) / 2.0)  # 2 sin(θ/2) = ‖Q − I‖_F / √2, and ‖Q − I‖_F² = 2 (3 − tr Q)
+    chord = np.sqrt(np.maximum(3.0 - trace, 0.0))  # 2 sin(θ/2) = √(2 − 2 cos θ), and tr Q = 1 + 2 cos θ
     w = np.stack([Q[..., 2, 1] - Q[..., 1, 2], Q[..., 0, 2] - Q[..., 2, 0], Q[..., 1, 0] - Q[..., 0, 1]], axis=-1)  # 2 sin θ · u
     u = w / np.maximum(np.sqrt(np.sum(w * w, axis=-1, keepdims=True)), 1e-300)
     square = np.sum(corners * corners, axis=-1)  # (K, m)
@@ -701,8 +700,8 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
 
 @dataclass(frozen=True)
 class ChainBody:
-    """A moving body for :meth:`CellModel.body_poses`: its id ``body`` in the model, its parent (index into the chain, −1: a body
-    welded to the world at ``p0``, ``R0``), its offset ``pos`` ``(3,)`` and ``rot`` ``(3, 3)`` in the
+    """A moving body for :meth:`CellModel.body_poses`: its id ``body`` in the model, its parent
+    (index into the chain, −1: a body welded to the world at ``p0``, ``R0``), its offset ``pos`` ``(3,)`` and ``rot`` ``(3, 3)`` in the
     parent, its joint (``kind`` hinge, slide or fixed; ``axis`` ``(3,)``; ``value`` the column of
     the joint value: 0..5 the arm, 6, 7 the fingers), ``corners`` ``(8, 3)`` [m] the corners of a box
     around its colliders in the body, and ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
@@ -796,13 +795,17 @@ def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _corners(model: mujoco.MjModel, body: int) -> np.ndarray:
     """The 8 corners ``(8, 3)`` [m] of a box in ``body``'s frame around its collider boxes (MuJoCo's
     ``geom_aabb``, in each geom's frame); all at the origin for a body without colliders."""
-    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    out = [model.geom_pos[g] + (model.geom_aabb[g, :3] + signs * model.geom_aabb[g, 3:]) @ _matrix(model.geom_quat[g]).T for g in _colliders(model, body)]
+    out = [model.geom_pos[g] + (model.geom_aabb[g, :3] + _box_corners(model.geom_aabb[g, 3:])) @ _matrix(model.geom_quat[g]).T for g in _colliders(model, body)]
     if not out:
         return np.zeros((8, 3))
     points = np.vstack(out)
     lo, hi = points.min(axis=0), points.max(axis=0)
-    return (lo + hi) / 2 + signs * (hi - lo) / 2
+    return (lo + hi) / 2 + _box_corners((hi - lo) / 2)
+
+
+def _box_corners(half: np.ndarray) -> np.ndarray:
+    """The 8 corners ``(8, 3)`` [m] of a box of half extents ``half`` ``(3,)`` [m] centred at the origin."""
+    return np.array(np.meshgrid(*[[-h, h] for h in half], indexing="ij")).reshape(3, -1).T
 
 
 def _colliders(model: mujoco.MjModel, body: int) -> list[int]:
