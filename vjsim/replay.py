@@ -130,15 +130,18 @@ class Replayer:
         samples of a trajectory (``sampling`` [m]: a body's stride, so that no tube out of the pool
         comes within the margin; a pair's two strides, what its margin at both ends allows). The
         slots: each moving body (:attr:`~vjsim.scene.CellModel.corners`' order) against what stands
-        still, then each pair of moving bodies (``pairs``)."""
+        still, then each pair of moving bodies (``pairs``). Worked out once per kind and cell."""
         self.kind = kind
-        margin = self._margins(kind)
-        self.model.geom_margin[self.colliders] = np.where(self.mover[self.colliders] >= 0, margin[self.mover[self.colliders]], self.clearance)
-        self.slot_margin = np.concatenate([margin, np.maximum(margin[self.pairs[:, 0]], margin[self.pairs[:, 1]])])
-        self.slot_stride = self.slot_margin - self.reserve
-        self.stride = self.slot_stride[: len(margin)]
-        self.sampling = np.concatenate([self.stride, 2 * self.slot_stride[len(margin) :]])  # a pair's two bodies within their strides
-        self.margins, self.per_stride = self.slot_margin.tolist(), (1.0 / self.slot_stride).tolist()  # (plain Python: read per sample)
+        if kind not in self._looks:
+            margin = self._margins(kind)
+            geoms = np.where(self.mover[self.colliders] >= 0, margin[self.mover[self.colliders]], self.clearance)
+            slot_margin = np.concatenate([margin, np.maximum(margin[self.pairs[:, 0]], margin[self.pairs[:, 1]])])
+            slot_stride = slot_margin - self.reserve
+            sampling = np.concatenate([slot_stride[: len(margin)], 2 * slot_stride[len(margin) :]])  # a pair's two bodies within their strides
+            self._looks[kind] = (geoms, slot_margin, slot_stride, sampling, slot_margin.tolist(), (1.0 / slot_stride).tolist())  # (the lists: read per sample)
+        geoms, self.slot_margin, self.slot_stride, self.sampling, self.margins, self.per_stride = self._looks[kind]
+        self.model.geom_margin[self.colliders] = geoms
+        self.stride = self.slot_stride[: len(self.cell.chain) + 1]
 
     def _margins(self, kind: str) -> np.ndarray:
         """Each moving body's MuJoCo margin [m] ``(K,)`` in motions of ``kind``: the clearance plus its
@@ -164,6 +167,8 @@ class Replayer:
         slot[self.pairs[:, 0] + 1, self.pairs[:, 1] + 1] = slot[self.pairs[:, 1] + 1, self.pairs[:, 0] + 1] = bodies + np.arange(len(self.pairs))
         self.slot_of, self.mover_of = slot.tolist(), (self.mover + 1).tolist()  # (plain Python: read per contact)
         self.every = cell.margin <= cell.clearance  # no lookahead: every sample measured, a step apart
+        self.tool_pairs = np.flatnonzero(cell.tool[self.pairs].all(axis=1))  # (the fingers)
+        self._looks: dict[str, tuple] = {}
         self.look(self.kind)
         self.carried = {int(g) for g in cell.carried_geoms}
         self.slices = cell.qpos_slices
@@ -206,7 +211,7 @@ class Replayer:
         travel = np.zeros((len(pos) - 1, len(self.stride)))
         travel[:, : pos.shape[1]] = self.cell.travel(pos, rot)
         pairs = travel[:, self.pairs[:, 0]] + travel[:, self.pairs[:, 1]]
-        tool = np.flatnonzero(self.cell.tool[self.pairs].all(axis=1) & (self.pairs[:, 1] < pos.shape[1]))
+        tool = self.tool_pairs[self.pairs[self.tool_pairs, 1] < pos.shape[1]]
         pairs[:, tool] = self.cell.relative_travel(pos, rot, self.pairs[tool])
         return np.concatenate([travel, pairs], axis=1)
 
