@@ -448,12 +448,12 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
             for chunk, result in zip(chunks, pool.map(_replay_points, [program] * len(chunks), chunks)):
                 results.append(result)
                 progress.update(len(chunk))
+            pool.shutdown()  # (inside: a signal while the workers wind down is handled as during their work)
         except BaseException:  # interrupted or terminated: stop the workers now, not after their ranges
             for child in multiprocessing.active_children():
                 child.terminate()
             pool.shutdown()  # (the executor finds its workers gone and fails every future; cancelling them first made it trip over the cancelled ones, and hang)
             raise
-        pool.shutdown()
     progress.close()
     for chunk, result in zip(chunks, results):
         for i, report in zip(chunk, result):
