@@ -305,7 +305,7 @@ def test_tube_pool_reports_what_every_standing_tube_would(program):
     geometry = LiftGeometry.from_task(task)
     pooled = Replayer(build_cell(task, KR6, visuals=False, pool=1), KR6, geometry, 1e-3)
     every = _EveryTube(build_cell(task, KR6, visuals=False, pool=task.n_points), KR6, geometry, 1e-3)
-    reports = [_replay_points(program, chunk, r) for r in (pooled, every)]
+    reports = [_replay_points(chunk, program, r) for r in (pooled, every)]
     assert len(pooled.slot_tube) > 1  # it grew
     assert any(b.startswith("tube_") for p in reports[1] for f in p.failures for b in f.bodies)  # tubes were hit
     assert [(p.failures, p.steps) for p in reports[0]] == [(p.failures, p.steps) for p in reports[1]]

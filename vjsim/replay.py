@@ -435,18 +435,22 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         replayer = Replayer(cell, robot, geometry, step)
         results = []
         for chunk in chunks:
-            results.append(_replay_points(program, chunk, replayer))
+            results.append(_replay_points(chunk, program, replayer))
             progress.update(len(chunk))
     else:
         # fork where the platform has it: the workers inherit the compiled cell, and a spawned worker
         # would re-import the caller's main module (breaking scripts without a main guard); forking
         # before any OpenGL context exists is safe
         context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=(cell, robot, geometry, step))
+        # the program goes to each worker once, with its cell: a work item is a range of indices, small
+        # enough that the pipe to the workers never fills (with the program in every item, its feeder
+        # thread could block on a write to terminated workers, and hang the exit: CPython gh-107219)
+        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=(program, cell, robot, geometry, step))
         try:
             results = []
-            for chunk, result in zip(chunks, pool.map(_replay_points, [program] * len(chunks), chunks)):
-                results.append(result)
+            futures = [pool.submit(_replay_points, chunk) for chunk in chunks]  # (not pool.map: its generator, interrupted, cancels the futures that the executor then fails to fail, with a traceback)
+            for chunk, future in zip(chunks, futures):
+                results.append(future.result())
                 progress.update(len(chunk))
             pool.shutdown()  # (inside: a signal while the workers wind down is handled as during their work)
         except BaseException:  # interrupted or terminated: stop the workers now, not after their ranges
@@ -462,23 +466,24 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     return Replay(reports, sum(r.steps for r in reports), step, clearance, task.source, cell_differences(program.task, task))
 
 
-_WORKER: Replayer | None = None
+_WORKER: tuple[Program, Replayer] | None = None
 
 
-def _start_worker(cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float) -> None:
-    """Worker initialiser: the replayer (in ``cell``) of every range of this process; signals are
-    the parent's to handle (it terminates the workers)."""
+def _start_worker(program: Program, cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float) -> None:
+    """Worker initialiser: the program and the replayer (in ``cell``) of every range of this
+    process; signals are the parent's to handle (it terminates the workers)."""
     global _WORKER
-    _WORKER = Replayer(cell, robot, geometry, step)
+    _WORKER = program, Replayer(cell, robot, geometry, step)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _replay_points(program: Program, chunk: list[int], replayer: Replayer | None = None) -> list[PointReport]:
+def _replay_points(chunk: list[int], program: Program | None = None, replayer: Replayer | None = None) -> list[PointReport]:
     """Replay the admissible points ``chunk`` (contiguous in the program's admissible points) of
     ``program`` with ``replayer`` (default: the worker's); the retreat home follows the program's
     last admissible point."""
-    replayer = replayer or _WORKER
+    if replayer is None:
+        program, replayer = _WORKER
     earlier = [i for i in range(chunk[0]) if program.points[i].admissible]
     replayer.restore_tubes()
     for i in earlier:  # taken already
