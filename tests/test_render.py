@@ -92,6 +92,37 @@ def test_a_tube_taken_out_leaves_the_picture_and_comes_back(film_program, egl):
     assert np.ptp(rows) < 40 and np.ptp(cols) < 40  # one tube's footprint, not the box (60 mm pitch)
 
 
+def test_a_textured_block_shows_the_tubes_where_the_prisms_do(egl):
+    """The paper's box from above, drawn as prisms and as the textured block of a large box: a
+    corner of failed tubes, red, and a band of tubes taken out lie in the same place in both."""
+    from vjsim.task import builtin_task_path, load_task
+
+    task = load_task(builtin_task_path("paper_box"))
+    robot = load_robot(task.robot)
+    k, l = task.grid_indices().T
+    statuses = ["failed" if ki < 8 and li < 4 else "passed" for ki, li in zip(k, l)]
+    images = []
+    for faces in (10**6, 0):
+        film = Film(film_cell(task, robot, statuses, tube_faces=faces), dataclasses.replace(SMALL, camera="top"))
+        try:
+            for i in np.flatnonzero(k >= 17):
+                film.show_tube(i, False)
+            film.camera.distance = 1.9 * film.box_span
+            images.append(film.frame(_turned_away(film.cell), None, []).astype(float))
+        finally:
+            film.close()
+    assert images[0].std() > 20 and not np.array_equal(*images)
+    found = []
+    for f in images:
+        red = (f[..., 0] > 120) & (f[..., 1] < 0.3 * f[..., 0]) & (f[..., 2] < 0.3 * f[..., 0])
+        green = (f[..., 1] > 100) & (f[..., 1] > 1.5 * f[..., 0]) & (f[..., 1] > 1.5 * f[..., 2])
+        found.append((red.mean(), green.mean(), [np.argwhere(red).mean(axis=0), np.argwhere(green).mean(axis=0), np.argwhere(green).min(axis=0), np.argwhere(green).max(axis=0)]))
+    (red, green, prisms), (red_block, green_block, block) = found
+    assert red > 0.002 and green > 0.02 and 0.3 < red_block / red < 3 and 0.3 < green_block / green < 3
+    for a, b in zip(prisms, block):  # the failed corner, the tubes left standing, and their extent (the band taken out) [px]
+        assert np.abs(a - b).max() < 6, (a, b)
+
+
 def _cli(*args, env=None):
     return subprocess.run([sys.executable, "-m", "vjsim", *args], capture_output=True, text=True, env=env)
 

@@ -131,7 +131,7 @@ def test_home_pose_is_free_of_contacts_and_validation_cell_is_lean():
 
 def _drawn(cell, index):
     """World vertices ``(V, 3)`` of the drawn tube of grid point ``index``."""
-    m, meshes = cell.model, cell.tube_meshes
+    m, meshes = cell.model, cell.drawn_tubes
     v = meshes.vertices[meshes.start[index] : meshes.start[index + 1]]
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MESH, meshes.mesh[index]))
     data = mujoco.MjData(m)
@@ -144,7 +144,7 @@ def test_drawn_tubes_are_merged_per_colour_and_hide_one_by_one():
     rgba = np.tile([0.2, 0.8, 0.2, 1.0], (12, 1))
     rgba[[3, 7]] = [0.9, 0.1, 0.1, 1.0]
     cell = build_cell(task, load_robot(task.robot), tube_rgba=rgba)
-    m, meshes = cell.model, cell.tube_meshes
+    m, meshes = cell.model, cell.drawn_tubes
     assert len({int(meshes.mesh[i]) for i in range(12)}) == 2 and meshes.mesh[3] == meshes.mesh[7] != meshes.mesh[0]
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MESH, meshes.mesh[3]))
     assert np.allclose(m.geom_rgba[g], [0.9, 0.1, 0.1, 1.0])
@@ -162,6 +162,35 @@ def test_drawn_tubes_are_merged_per_colour_and_hide_one_by_one():
     assert set(changed) <= set(meshes.vertices[meshes.start[5] : meshes.start[6]])
     meshes.show(m, 5, True)
     assert np.array_equal(m.mesh_vert, before)
+
+
+def test_a_box_of_more_tubes_than_the_triangles_afford_is_one_textured_block():
+    """Prisms of as many sides as ``tube_faces`` affords (a prism of n sides and its top: 3n − 2
+    triangles); below 4 sides, one block of 10 triangles textured with the tubes' tops, a square
+    of texels each, that hides a tube by painting its square alone the floor's shade."""
+    task = parse_task_text(TASK, "cell.toml")
+    robot = load_robot(task.robot)
+    rgba = np.tile([0.2, 0.8, 0.2, 1.0], (12, 1))
+    rgba[7] = [0.9, 0.1, 0.1, 1.0]
+    assert len(_drawn(build_cell(task, robot, tube_rgba=rgba, tube_faces=12 * 16), 0)) == 12  # 6 sides, not 8
+    cell = build_cell(task, robot, tube_rgba=rgba, tube_faces=12 * 10 - 1)
+    m, drawn = cell.model, cell.drawn_tubes
+    tubes = [i for i in range(m.nmesh) if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MESH, i).startswith("tubes")]
+    assert len(tubes) == 1 and m.mesh_facenum[tubes[0]] == 10 and m.ntex == 1
+    image = m.tex_data[drawn.adr :].reshape(drawn.rest.shape)
+    c = drawn.c
+    assert image.shape == (4 * c, 3 * c, 3)  # rows along the grid's l (4), columns along k (3)
+    k, l = divmod(7, 4)
+    red = np.all(image == [230, 26, 26], axis=-1)
+    assert red[l * c : (l + 1) * c, k * c : (k + 1) * c].sum() == red.sum() > 0  # tube 7's disc, and only there
+    assert red[l * c + c // 2, k * c + c // 2] and not red[l * c, k * c]  # its middle, not its corner
+    before = image.copy()
+    assert drawn.show(m, 7, False) == drawn.texture
+    changed = np.any(image != before, axis=-1)
+    assert changed[l * c : (l + 1) * c, k * c : (k + 1) * c].sum() == changed.sum() == red.sum()
+    assert np.all(image[red] == drawn.shade) and not np.all(drawn.shade == [51, 204, 51])
+    drawn.show(m, 7, True)
+    assert np.array_equal(image, before)
 
 
 @pytest.mark.parametrize("half", [(0.0015, 0.0015, 0.04), (0.001, 0.0004, 0.0125), (0.05, 0.05, 0.2), (0.03, 0.02, 0.025)], ids=["tube", "finger", "link", "housing"])

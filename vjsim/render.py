@@ -6,9 +6,10 @@ disappears from the box when it is gripped and travels with the gripper; a text 
 grid point, α0 → α1 and the verdict. Time-lapse: ``frames_per_motion`` frames of every motion,
 subsampled to at most ``max_frames``; or real time at ``fps``.
 
-Speed on a CPU (Mesa llvmpipe) comes from drawing little: the tubes are one merged mesh per
-result (:class:`vjsim.scene.TubeMeshes`), re-uploaded only when a tube leaves the box, so a
-frame costs the same for 25 tubes or 10,000; the overlay is drawn once per grid point and laid
+Speed on a CPU (Mesa llvmpipe) comes from drawing little: the tubes are merged meshes per
+result (:class:`vjsim.scene.TubeMeshes`), or in a large box one block textured with their tops
+(:class:`vjsim.scene.TubeTexture`), re-uploaded only when a tube leaves the box, so that a frame
+costs about the same for 25 tubes or 10,000; the overlay is drawn once per grid point and laid
 over each frame; no multisampling, shadows, reflections or skybox, coarse primitive tessellation
 (:func:`configure_model`). ``MUJOCO_GL`` must be chosen (:mod:`vjsim.gl`) before this module is
 imported, as it imports mujoco.
@@ -36,7 +37,7 @@ from .lift import LiftGeometry
 from .program import Program
 from .report import FAILED, NOT_ADMISSIBLE, PASSED
 from .robots import Robot
-from .scene import PARK, CellModel, build_cell
+from .scene import PARK, TUBE_FACES, CellModel, build_cell
 from .task import Task
 
 STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
@@ -102,9 +103,10 @@ class Offscreen:
         self.rect = mujoco.MjrRect(0, 0, width, height)
         self.pixels = np.empty((height, width, 3), dtype=np.uint8)
 
-    def upload_mesh(self, mesh: int) -> None:
-        """Send the model's current vertices of ``mesh`` to the GPU."""
-        mujoco.mjr_uploadMesh(self.model, self.context, mesh)
+    def upload(self, kind: mujoco.mjtObj, index: int) -> None:
+        """Send the model's current data of mesh or texture ``index`` (``kind``) to the GPU."""
+        upload = mujoco.mjr_uploadMesh if kind == mujoco.mjtObj.mjOBJ_MESH else mujoco.mjr_uploadTexture
+        upload(self.model, self.context, index)
 
     def render(self, data: mujoco.MjData, camera: mujoco.MjvCamera, option: mujoco.MjvOption) -> np.ndarray:
         """The picture ``(H, W, 3)`` uint8 of ``data`` (poses computed) seen by ``camera``, without
@@ -121,9 +123,11 @@ class Offscreen:
         self.gl.free()
 
 
-def film_cell(task: Task, robot: Robot, statuses: list[str]) -> CellModel:
-    """The cell to film: the tubes drawn in the colours of their results ``statuses``, no tube slots to speak of."""
-    return build_cell(task, robot, visuals=True, pool=1, tube_rgba=np.array([STATUS_RGBA[s] for s in statuses]))
+def film_cell(task: Task, robot: Robot, statuses: list[str], tube_faces: int = TUBE_FACES) -> CellModel:
+    """The cell to film: the tubes drawn in the colours of their results ``statuses`` (as prisms
+    within ``tube_faces`` triangles, else a textured block: :func:`~vjsim.scene.build_cell`), no
+    tube slots to speak of."""
+    return build_cell(task, robot, visuals=True, pool=1, tube_rgba=np.array([STATUS_RGBA[s] for s in statuses]), tube_faces=tube_faces)
 
 
 class Film:
@@ -139,7 +143,7 @@ class Film:
         model = cell.model
         configure_model(model, options.width, options.height)
         self.screen = Offscreen(model, options.width, options.height)
-        self.changed: set[int] = set()  # tube meshes to upload before the next frame
+        self.changed: set[tuple[mujoco.mjtObj, int]] = set()  # tube meshes or texture to upload before the next frame
         self.data = mujoco.MjData(model)
         self.carried_visual = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "carried_tube_visual")
         self.camera = self._camera(options.camera)
@@ -190,8 +194,8 @@ class Film:
         mujoco.mj_camlight(m, d)
         if CAMERAS[self.options.camera].frame == "tcp":
             self.camera.lookat[:] = d.site_xpos[cell.tcp_site]
-        for mesh in self.changed:
-            self.screen.upload_mesh(mesh)
+        for kind, index in self.changed:
+            self.screen.upload(kind, index)
         self.changed.clear()
         image = self.screen.render(d, self.camera, self.option)
         self._lay_over(image, lines)
@@ -225,7 +229,8 @@ class Film:
         """Show or hide the tube standing at a grid point."""
         if self.visible[index] != visible:
             self.visible[index] = visible
-            self.changed.add(self.cell.tube_meshes.show(self.cell.model, index, visible))
+            drawn = self.cell.drawn_tubes
+            self.changed.add((drawn.upload, drawn.show(self.cell.model, index, visible)))
 
     def close(self) -> None:
         self.screen.close()

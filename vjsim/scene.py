@@ -16,7 +16,9 @@ the standing tubes that some collider of the moving bodies comes within the marg
 far below the cell. MuJoCo reports the same contacts as with every tube present, at a cost per
 step that does not grow with the box. For the film (``visuals``) the tubes are drawn as merged
 meshes of up to :data:`TUBES_PER_MESH` tubes of one colour, whose vertices :class:`TubeMeshes`
-collapses to hide a tube.
+collapses to hide a tube, or, in a box of more tubes than :data:`TUBE_FACES` affords, as one
+block textured with the tubes' tops (:class:`TubeTexture`), so that a frame costs the same for
+any number of tubes.
 
 Contact filtering by bit masks:
 
@@ -57,7 +59,9 @@ ROBOT, ENV, TUBES, CARRIED = (1, 1), (2, 9), (4, 9), (8, 7)  # (contype, conaffi
 PARK = np.array([0.0, 0.0, -50.0])  # where the carried tube waits when nothing is held [m]
 SLOT_PARK = np.array([0.0, 0.0, -80.0])  # where the unused tube slots wait [m]
 POOL = 64  # tube slots of a new cell (the replay grows the pool where a motion needs more)
-TUBE_SEGMENTS = ((1000, 8), (4000, 6), (None, 4))  # sides of a drawn tube, by the box's tube count: a software rasteriser pays per triangle, and a large box's tubes are a few pixels wide
+TUBE_FACES = 16_000  # triangles the drawn tubes may take: a software rasteriser pays ~0.4 µs for each (llvmpipe: vertices on one core), so a box of more tubes is drawn as one textured block
+TUBE_SIDES = (8, 6, 4)  # sides of a drawn tube, the most that fit in TUBE_FACES
+TUBE_TEXELS = 6  # texels per tube and axis in the textured block (fewer where the texture would exceed 2048 texels a side)
 SPHERE_PIECE = 2e-3  # [m] the smallest piece of a collider that gets a bounding sphere of its own
 SPHERE_PIECES = 16  # at most this many pieces along each axis of a collider
 STATIC_TOUCH = 1e-6  # [m] fixed objects may touch (the box on its table, the robot on its pedestal), not interpenetrate deeper
@@ -76,7 +80,7 @@ class CellModel:
     ``(2,)`` qpos addresses of the fingers' slide joints (opening beyond the closed position [m]);
     ``tcp_site`` id; ``slot_geoms`` / ``slot_mocap`` ``(S,)`` the tube slots' geom and mocap ids;
     ``tube_pos`` ``(P, 3)`` [m] the standing tubes' centres in grid order and ``tube_quat`` ``(4,)``
-    their orientation (w, x, y, z); ``tube_meshes`` the drawn tubes (None without visuals);
+    their orientation (w, x, y, z); ``drawn_tubes`` the drawn tubes (None without visuals);
     ``carried_qpos`` the qpos address of the carried tube's free joint
     (position, then quaternion w, x, y, z), ``carried_body`` its body and ``carried_geoms`` its collider; ``reach`` ``(6,)``
     [m]: for each joint, the largest distance from its axis' anchor of any point it carries
@@ -100,7 +104,7 @@ class CellModel:
     slot_mocap: np.ndarray
     tube_pos: np.ndarray
     tube_quat: np.ndarray
-    tube_meshes: TubeMeshes | None
+    drawn_tubes: TubeMeshes | TubeTexture | None
     carried_qpos: int
     carried_body: int
     carried_geoms: np.ndarray
@@ -462,7 +466,7 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, margin: float) -> None:
         spec.add_exclude(bodyname1=BODIES[-1], bodyname2=finger)
 
 
-def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | None, margin: float, pool: int) -> None:
+def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | None, margin: float, pool: int, tube_faces: int) -> None:
     sc = task.scene
     C = task.T_base_box
     world = spec.worldbody
@@ -490,7 +494,11 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
         slot = world.add_body(name=f"tube_slot_{j}", pos=list(_slot_park(j)), quat=quat, mocap=True)
         _collider(slot.add_geom(name=f"tube_slot_{j}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size), TUBES, margin)
     if tube_rgba is not None:
-        _add_tube_meshes(spec, task, tube_rgba)
+        sides = next((n for n in TUBE_SIDES if task.n_points * (3 * n - 2) <= tube_faces), None)  # a prism's sides and its top's fan
+        if sides is None:
+            _add_tube_block(spec, task, tube_rgba, wall)
+        else:
+            _add_tube_meshes(spec, task, tube_rgba, sides)
     # a free joint, not a mocap body: MuJoCo never collides two bodies welded to the world
     carried = world.add_body(name="carried_tube", pos=list(PARK))
     carried.add_freejoint(name="carried_tube")
@@ -515,13 +523,12 @@ def _tube_centres(task: Task) -> np.ndarray:
     return local @ task.T_base_box[:3, :3].T + task.T_base_box[:3, 3]
 
 
-def _add_tube_meshes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray) -> None:
+def _add_tube_meshes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray, n: int) -> None:
     """The standing tubes, drawn: merged meshes of up to :data:`TUBES_PER_MESH` tubes of one colour
-    (``tube_rgba`` ``(P, 4)``) in grid order, each tube a prism of a few sides (:data:`TUBE_SEGMENTS`) and
-    its top (the bottom stands on the box floor, never seen), so that drawing the box costs a few
-    draw calls and hiding a tube re-uploads a small mesh."""
+    (``tube_rgba`` ``(P, 4)``) in grid order, each tube a prism of ``n`` sides and its top (the
+    bottom stands on the box floor, never seen), so that drawing the box costs a few draw calls
+    and hiding a tube re-uploads a small mesh."""
     sc, R = task.scene, task.T_base_box[:3, :3]
-    n = next(sides for most, sides in TUBE_SEGMENTS if most is None or task.n_points <= most)
     angle = 2 * np.pi * np.arange(n) / n
     ring = np.stack([sc.tube_radius * np.cos(angle), sc.tube_radius * np.sin(angle)], axis=-1)
     prism = np.vstack([np.c_[ring, np.full(n, sc.tube_height / 2)], np.c_[ring, np.full(n, -sc.tube_height / 2)]]) @ R.T  # (2n, 3): top ring, bottom ring
@@ -542,6 +549,89 @@ def _add_tube_meshes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray) -> 
             geom.contype = geom.conaffinity = 0
 
 
+def _add_tube_block(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray, floor_rgba: list[float]) -> None:
+    """The standing tubes of a large box, drawn as one block over their extent, from the box floor
+    to their tops (5 faces, 10 triangles), textured with the tubes' tops: per tube a square of
+    :data:`TUBE_TEXELS` texels a side (:func:`_tube_image`), its disc in the tube's colour
+    (``tube_rgba`` ``(P, 4)``) on the shadowed floor (``floor_rgba``). The sides show the tubes of
+    the outer rows. Texture u runs along the box's x axis (grid index k), v along y (l)."""
+    sc, C = task.scene, task.T_base_box
+    lo, hi = -0.5 * np.array(task.pitch), (np.array(task.count) - 0.5) * np.array(task.pitch)
+    image = _tube_image(task, tube_rgba, floor_rgba)
+    edge = 0.5 * TUBE_TEXELS / np.array(image.shape[1::-1])  # (u, v) of the middle of the first column and row of tubes
+    x, y, top, bottom = (lo[0], hi[0]), (lo[1], hi[1]), 0.0, -sc.tube_height
+    faces = [  # corners counter-clockwise seen from outside, with their (u, v)
+        [((x[0], y[0], top), (0, 0)), ((x[1], y[0], top), (1, 0)), ((x[1], y[1], top), (1, 1)), ((x[0], y[1], top), (0, 1))],
+        [((x[0], y[0], bottom), (0, edge[1])), ((x[1], y[0], bottom), (1, edge[1])), ((x[1], y[0], top), (1, edge[1])), ((x[0], y[0], top), (0, edge[1]))],
+        [((x[1], y[1], bottom), (1, 1 - edge[1])), ((x[0], y[1], bottom), (0, 1 - edge[1])), ((x[0], y[1], top), (0, 1 - edge[1])), ((x[1], y[1], top), (1, 1 - edge[1]))],
+        [((x[0], y[1], bottom), (edge[0], 1)), ((x[0], y[0], bottom), (edge[0], 0)), ((x[0], y[0], top), (edge[0], 0)), ((x[0], y[1], top), (edge[0], 1))],
+        [((x[1], y[0], bottom), (1 - edge[0], 0)), ((x[1], y[1], bottom), (1 - edge[0], 1)), ((x[1], y[1], top), (1 - edge[0], 1)), ((x[1], y[0], top), (1 - edge[0], 0))],
+    ]
+    local = np.array([corner for face in faces for corner, _ in face])
+    vertices = local @ C[:3, :3].T + C[:3, 3]
+    uv = np.array([uv for face in faces for _, uv in face], dtype=float)
+    triangles = np.array([[4 * f, 4 * f + 1, 4 * f + 2, 4 * f, 4 * f + 2, 4 * f + 3] for f in range(len(faces))]).reshape(-1, 3)
+    texture = spec.add_texture(name="tubes", type=mujoco.mjtTexture.mjTEXTURE_2D, width=image.shape[1], height=image.shape[0], nchannel=3)
+    texture.data = image.tobytes()
+    material = spec.add_material(name="tubes", rgba=[1, 1, 1, 1])
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "tubes"
+    spec.add_mesh(name="tubes", uservert=vertices.ravel().tolist(), userface=triangles.ravel().tolist(), usertexcoord=uv.ravel().tolist())
+    geom = spec.worldbody.add_geom(name="tubes", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="tubes", material="tubes", group=2)
+    geom.contype = geom.conaffinity = 0
+
+
+def _tube_image(task: Task, tube_rgba: np.ndarray, floor_rgba: list[float]) -> np.ndarray:
+    """The texture of :func:`_add_tube_block` ``(H, W, 3)`` uint8: row j·c + … for grid index l,
+    column k·c + … for k, c texels a tube (:data:`TUBE_TEXELS`, fewer where a side would exceed
+    2048); a tube's disc (at least its middle texels) in its colour, the rest the floor, shadowed."""
+    count, sc = np.array(task.count), task.scene
+    c = max(1, min(TUBE_TEXELS, 2048 // int(count.max())))
+    offset = ((np.arange(c) + 0.5) / c - 0.5)[:, None] * np.array(task.pitch)  # (c, 2) texel centres from the tube's axis [m]
+    middle = float(np.hypot(*np.abs(offset).min(axis=0)))
+    disc = np.hypot(offset[:, None, 0], offset[None, :, 1]) <= max(sc.tube_radius, middle) * (1 + 1e-9)  # (k texel, l texel)
+    colour = np.round(255 * np.asarray(tube_rgba, dtype=float)[:, :3]).astype(np.uint8).reshape(count[0], count[1], 3)
+    cells = np.where(disc[None, :, None, :, None], colour[:, None, :, None, :], _shade(floor_rgba))  # (k, k texel, l, l texel, 3)
+    return np.ascontiguousarray(cells.reshape(count[0] * c, count[1] * c, 3).swapaxes(0, 1))
+
+
+def _shade(floor_rgba) -> np.ndarray:
+    """The box floor seen between the tubes' tops ``(3,)`` uint8: its colour, in their shadow."""
+    return np.round(255 * 0.45 * np.asarray(floor_rgba[:3], dtype=float)).astype(np.uint8)
+
+
+@dataclass
+class TubeTexture:
+    """The drawn tubes of a large box (:func:`_add_tube_block`): the texture ``texture`` of their
+    tops, ``c`` texels a tube, in ``model.tex_data`` from ``adr``; ``rest`` its texels as compiled
+    ``(H, W, 3)``; ``shade`` the floor's colour that a hidden tube's texels take. The renderer
+    uploads the changed texture."""
+
+    texture: int
+    adr: int
+    c: int
+    rest: np.ndarray
+    shade: np.ndarray
+    count: tuple[int, int]
+    upload = mujoco.mjtObj.mjOBJ_TEXTURE
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, task: Task) -> TubeTexture:
+        t = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, "tubes")
+        h, w, adr = int(model.tex_height[t]), int(model.tex_width[t]), int(model.tex_adr[t])
+        rest = model.tex_data[adr : adr + h * w * 3].reshape(h, w, 3).copy()
+        floor = model.geom_rgba[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "box_floor")]
+        return cls(t, adr, h // task.count[1], rest, _shade(floor), task.count)
+
+    def show(self, model: mujoco.MjModel, index: int, visible: bool) -> int:
+        """Show or hide the tube of grid point ``index`` in ``model``; returns the texture's id."""
+        k, l = divmod(index, self.count[1])
+        h, w = self.rest.shape[:2]
+        rows, cols = slice(l * self.c, (l + 1) * self.c), slice(k * self.c, (k + 1) * self.c)
+        image = model.tex_data[self.adr : self.adr + h * w * 3].reshape(h, w, 3)
+        image[rows, cols] = self.rest[rows, cols] if visible else self.shade
+        return self.texture
+
+
 @dataclass
 class TubeMeshes:
     """The drawn tubes of a cell with visuals: per grid point, its merged mesh (``mesh`` ``(P,)``)
@@ -553,6 +643,7 @@ class TubeMeshes:
     vertices: np.ndarray
     start: np.ndarray
     rest: np.ndarray
+    upload = mujoco.mjtObj.mjOBJ_MESH
 
     @classmethod
     def of(cls, model: mujoco.MjModel, task: Task) -> TubeMeshes:
@@ -620,11 +711,12 @@ def _reach(model: mujoco.MjModel, joints: np.ndarray, carried_extent: float, tcp
 
 
 def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = True, clearance: float | None = None, margin: float | None = None,
-               pool: int = POOL, tube_rgba: np.ndarray | None = None) -> CellModel:  # fmt: skip
+               pool: int = POOL, tube_rgba: np.ndarray | None = None, tube_faces: int = TUBE_FACES) -> CellModel:  # fmt: skip
     """Compile the cell of ``task`` for ``robot`` (the task's, resolved by the caller).
 
     ``visuals=False`` leaves out what only the renderer needs (the drawn tubes, the ground);
-    ``tube_rgba`` ``(P, 4)`` colours the drawn tubes (default: all alike); ``meshes=False`` uses the
+    ``tube_rgba`` ``(P, 4)`` colours the drawn tubes (default: all alike), prisms of as many sides
+    as ``tube_faces`` triangles afford, else a textured block; ``meshes=False`` uses the
     primitive robot model even where meshes exist (for comparisons); ``clearance`` [m] overrides
     the task's; ``margin`` [m] the colliders' MuJoCo margin (default and least: the clearance);
     ``pool`` is the number of tube slots (at most one per tube).
@@ -638,7 +730,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     _add_gripper(spec, task, margin)
     if visuals:
         tube_rgba = np.broadcast_to(TUBE_RGBA if tube_rgba is None else tube_rgba, (task.n_points, 4))
-    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, task.n_points)))
+    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, task.n_points)), tube_faces)
     for i, obstacle in enumerate(task.scene.obstacles):
         _add_box(spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], margin)
     if task.scene.pedestal is not None:
@@ -685,7 +777,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         slot_mocap=np.array([int(model.body_mocapid[b]) for b in slots]),
         tube_pos=_tube_centres(task),
         tube_quat=_quat(task.T_base_box[:3, :3]),
-        tube_meshes=TubeMeshes.of(model, task) if visuals else None,
+        drawn_tubes=(TubeTexture.of(model, task) if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, "tubes") >= 0 else TubeMeshes.of(model, task)) if visuals else None,
         carried_qpos=int(model.jnt_qposadr[model.body_jntadr[carried_body]]),
         carried_body=int(carried_body),
         carried_geoms=np.flatnonzero((model.geom_bodyid == carried_body) & (model.geom_contype > 0)),
