@@ -369,6 +369,20 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
         assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.sampling * (1 + 1e-9)), motion.motion
 
 
+def test_a_motion_whose_sampling_does_not_converge_stops_the_replay(clean):
+    """The tube pool and the walk rest on every step of a trajectory within its slots' sampling: a
+    motion that its refinements cannot bring there (here one whose resampling keeps its samples)
+    stops the replay with an error naming it, rather than being measured as it is."""
+    replayer = _replayer(CELL, lookahead=True)
+    approach = replayer.planner.plan_point(0, clean.points[0], KR6.home).motions[0]
+    coarse = approach.resample(np.array([0.0, 1.0]))  # one step: too long
+    stuck = dataclasses.replace(coarse, resample=lambda s: stuck)
+    replayer.look(stuck.kind)
+    with pytest.raises(RuntimeError, match="approach: 8 refinements left a step longer"):
+        replayer.sampled(stuck)
+    assert len(replayer.sampled(coarse)[0].q) > 2  # refined as it should be
+
+
 def test_a_pair_the_proof_does_not_follow_stops_the_replay():
     """Where MuJoCo reports a pair of moving bodies outside :attr:`CellModel.moving_pairs` (the
     proof would not bound its travel), the replay stops with an error naming the geoms: here the

@@ -196,9 +196,10 @@ class Replayer:
             travel = self.travel(*poses)
             parts = np.maximum(np.ceil((travel / self.sampling).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
-                break
+                return t, poses, travel
             t = t.refined(parts)
-        return t, poses, travel
+        # (the tube pool and the walk rest on every step within its sampling: never go on without)
+        raise RuntimeError(f"{t.motion}: {MAX_REFINE} refinements left a step longer than its slots' sampling (travel {travel.max() * 1e3:.3g} mm)")
 
     def travel(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """Each slot's travel [m] ``(n − 1, S)`` between consecutive samples of
