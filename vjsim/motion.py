@@ -73,8 +73,8 @@ class Profile:
 
     def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """σ, σ' [1/s] and σ'' [1/s²] at times ``t`` ``(n,)`` [s] (clipped to the motion)."""
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        k = np.clip(np.searchsorted(self.start, t, side="right") - 1, 0, 6)
+        t = np.minimum(np.maximum(np.asarray(t, dtype=float), 0.0), self.duration)  # (np.clip costs more on these small arrays)
+        k = np.minimum(np.maximum(np.searchsorted(self.start, t, side="right") - 1, 0), 6)
         tau, j = t - self.start[k], self.jerk[k]
         p, v, a = self.p[k], self.v[k], self.a[k]
         return p + tau * (v + tau * (a / 2 + tau * j / 6)), v + tau * (a + tau * j / 2), a + tau * j
@@ -93,12 +93,15 @@ class Profile:
     def time_at(self, sigma: np.ndarray) -> np.ndarray:
         """The times [s] ``(n,)`` at which σ reaches ``sigma`` ``(n,)`` (σ rises monotonically):
         :meth:`spread`'s estimate, refined by safeguarded Newton steps to 1e-15 in σ."""
-        sigma = np.clip(np.asarray(sigma, dtype=float), 0.0, 1.0)
+        sigma = np.minimum(np.maximum(np.asarray(sigma, dtype=float), 0.0), 1.0)
         t = self.spread(sigma)
         for _ in range(NEWTON_STEPS):
             p, v, _ = self.at(t)
-            t = np.clip(t - (p - sigma) / np.maximum(v, 1e-300), 0.0, self.duration)
-        p, v, _ = self.at(t)
+            if np.abs(p - sigma).max(initial=0.0) <= 1e-15:  # converged (in 2 or 3 steps from the table)
+                break
+            t = np.minimum(np.maximum(t - (p - sigma) / np.maximum(v, 1e-300), 0.0), self.duration)
+        else:
+            p, v, _ = self.at(t)
         if np.abs(p - sigma).max(initial=0.0) > 1e-12:  # by construction never; a wrong time would mislabel samples
             raise ArithmeticError("the profile's time could not be found")
         return np.where(sigma >= 1.0, self.duration, np.where(sigma <= 0.0, 0.0, t))
