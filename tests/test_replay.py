@@ -369,18 +369,24 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
         assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.sampling * (1 + 1e-9)), motion.motion
 
 
-def test_a_motion_whose_sampling_does_not_converge_stops_the_replay(clean):
-    """The tube pool and the walk rest on every step of a trajectory within its slots' sampling: a
-    motion that its refinements cannot bring there (here one whose resampling keeps its samples)
-    stops the replay with an error naming it, rather than being measured as it is."""
+def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
+    """A jump that no refinement closes (in a real cycle the IK flipping the wrist, which
+    joint_jump fails; here the approach with A4 jumping half way): after its refinements the
+    motion is measured with the poses and travel of the samples it has, not of the ones before."""
     replayer = _replayer(CELL, lookahead=True)
     approach = replayer.planner.plan_point(0, clean.points[0], KR6.home).motions[0]
-    coarse = approach.resample(np.array([0.0, 1.0]))  # one step: too long
-    stuck = dataclasses.replace(coarse, resample=lambda s: stuck)
-    replayer.look(stuck.kind)
-    with pytest.raises(RuntimeError, match="approach: 8 refinements left a step longer"):
-        replayer.sampled(stuck)
-    assert len(replayer.sampled(coarse)[0].q) > 2  # refined as it should be
+
+    def jumping(s):
+        t = approach.resample(s)
+        q = t.q.copy()
+        q[s >= 0.5, 3] += 1.0  # [rad]
+        return dataclasses.replace(t, q=q, resample=jumping)
+
+    replayer.look("PTP")
+    t, travel, _ = replayer.sampled(jumping(approach.s))
+    assert len(t.q) > len(approach.q) and travel.shape == (len(t.q) - 1, len(replayer.sampling))
+    assert np.allclose(travel, replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)))
+    assert (travel > replayer.sampling).any(axis=1).sum() == 1  # the jump, and only the jump, left as it is
 
 
 def test_a_pair_the_proof_does_not_follow_stops_the_replay():

@@ -191,15 +191,16 @@ class Replayer:
         :meth:`~vjsim.scene.CellModel.motion_poses` and :meth:`travel`."""
         if parts is not None:
             t = t.refined(parts)
-        for _ in range(MAX_REFINE):
+        for attempt in range(MAX_REFINE + 1):
             poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
             travel = self.travel(*poses)
+            if attempt == MAX_REFINE:  # a jump that no refinement closes (the IK flipping the wrist): measured as it is, and joint_jump fails it
+                break
             parts = np.maximum(np.ceil((travel / self.sampling).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
-                return t, poses, travel
+                break
             t = t.refined(parts)
-        # (the tube pool and the walk rest on every step within its sampling: never go on without)
-        raise RuntimeError(f"{t.motion}: {MAX_REFINE} refinements left a step longer than its slots' sampling (travel {travel.max() * 1e3:.3g} mm)")
+        return t, poses, travel
 
     def travel(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """Each slot's travel [m] ``(n − 1, S)`` between consecutive samples of
