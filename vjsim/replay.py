@@ -20,7 +20,7 @@ Why nothing passes through between two measured samples a and b: every point of 
 most Λ between them (the sum of the steps' bounds: a body's against the world, a pair's the one
 relative to the other), so at any instant the slot's pair is at least max(d_a − x, d_b − Λ + x) ≥
 (d_a + d_b − Λ)/2 apart, d_a and d_b its distances at the ends. The replay measures b as far on as
-keeps every slot at least the *reserve*, clearance − step (:meth:`Replayer._allowance`), or no
+keeps every slot at least the *reserve*, clearance − step (:meth:`Replayer._limits`), or no
 farther on than the step of any body point (where a pair is within the clearance already, which
 is a failure, or the held tube is still seated); with the defaults, clearance = step = 1 mm, the
 reserve is 0: nothing touches in between. Without a lookahead (a cell whose margin is the
@@ -138,8 +138,8 @@ class Replayer:
             slot_margin = np.concatenate([margin, np.maximum(margin[self.pairs[:, 0]], margin[self.pairs[:, 1]])])
             slot_stride = slot_margin - self.reserve
             sampling = np.concatenate([slot_stride[: len(margin)], 2 * slot_stride[len(margin) :]])  # a pair's two bodies within their strides
-            self._looks[kind] = (geoms, slot_margin, slot_stride, sampling, slot_margin.tolist(), (1.0 / slot_stride).tolist())  # (the lists: read per sample)
-        geoms, self.slot_margin, self.slot_stride, self.sampling, self.margins, self.per_stride = self._looks[kind]
+            self._looks[kind] = (geoms, slot_margin, slot_stride, sampling, slot_margin.tolist(), slot_stride.tolist())  # (the lists: read per sample)
+        geoms, self.slot_margin, self.slot_stride, self.sampling, self.margins, self.strides = self._looks[kind]
         self.model.geom_margin[self.colliders] = geoms
         self.stride = self.slot_stride[: len(self.cell.chain) + 1]
 
@@ -234,7 +234,7 @@ class Replayer:
 
     def measure(self, t: Trajectory, travel: np.ndarray, near: np.ndarray) -> MotionRecord:
         """Pose samples of ``t`` in MuJoCo, with the standing tubes ``near`` it in the tube slots,
-        until consecutive measured samples are close enough for their distances (:meth:`_allowance`),
+        until consecutive measured samples are close enough for their distances (:meth:`_limits`),
         refining ``t`` where they are not; the TCP and the pairs within the clearance there."""
         self.place_tubes(near)
         measured: dict[float, Sample] = {}  # by the sample's fraction s of the motion (refining keeps the samples it has)
@@ -256,15 +256,15 @@ class Replayer:
 
     def _walk(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
         """Measure samples of ``t`` from its first to its last, each as far on as the last one's
-        distances allow (:meth:`_allowance`; ``measured`` keeps them, by s), and shorter where the
+        distances allow (:meth:`_limits`; ``measured`` keeps them, by s), and shorter where the
         far end turns out closer; the samples measured in order, and how many parts each step
         ``(n − 1,)`` must be split into where even the next sample is too far. Without a
         lookahead, every sample.
 
-        The walk goes by *strides*: a step's travel in strides is its largest over the slots of
-        each slot's ``travel`` ``(n − 1, S)`` [m] over its stride, so a walk of w strides moves
-        each slot by at most w of its strides. Samples no body point travels more than the step
-        between (the bodies' slots) are always close enough."""
+        A hop may take every slot two of its strides (in strides: the largest over the slots of
+        each slot's ``travel`` ``(n − 1, S)`` [m] over its stride), and each slot that MuJoCo
+        reported closer at either end only as far as its distances allow. Samples no body point
+        travels more than the step between (the bodies' slots) are always close enough."""
         n, fractions = len(t.q), t.s.tolist()
         parts = np.ones(n - 1, dtype=int)
 
@@ -280,41 +280,63 @@ class Replayer:
             return list(range(n)), parts
         cum = [0.0, *np.cumsum((travel / self.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
         moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
+        by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
         known = [k for k, s in enumerate(fractions) if s in measured]
+        step = self.step * (1 + 1e-9)
 
-        def farthest(i: int, reach: float) -> int:
-            return max(i + 1, bisect_right(cum, cum[i] + reach) - 1, bisect_right(moved, moved[i] + self.step * (1 + 1e-9)) - 1)
+        def farthest(i: int, limits: list[tuple[int, float]] | None) -> int:
+            """The last sample after ``i`` that a hop under ``limits`` may reach (at least the next)."""
+            j = i + 1
+            if limits is not None:
+                j = bisect_right(cum, cum[i] + 2.0 * (1 + 1e-9)) - 1
+                for slot, gap in limits:
+                    row = by_slot[slot]
+                    j = min(j, int(np.searchsorted(row, row[i] + gap * (1 + 1e-9), side="right")) - 1)
+            return max(i + 1, j, bisect_right(moved, moved[i] + step) - 1)
+
+        def load(i: int, j: int, limits: list[tuple[int, float]] | None) -> float:
+            """The hop's largest travel over what it may travel (≤ 1: it fits), over its limits."""
+            if limits is None:
+                return np.inf
+            worst = (cum[j] - cum[i]) / 2.0
+            for slot, gap in limits:
+                moves = by_slot[slot, j] - by_slot[slot, i]
+                worst = max(worst, moves / gap if gap > 0 else (np.inf if moves > 0 else 0.0))
+            return worst
 
         i, here, chosen = 0, at(0), [0]
         while i < n - 1:
             later = bisect_right(known, i)
-            j = min(farthest(i, self._allowance(here, here)), n - 1, known[later] if later < len(known) else n - 1)
+            j = min(farthest(i, self._limits(here, here)), n - 1, known[later] if later < len(known) else n - 1)
             while True:
                 there = at(j)
-                span, reach = cum[j] - cum[i], self._allowance(here, there)
-                if span <= reach * (1 + 1e-9) or moved[j] - moved[i] <= self.step * (1 + 1e-9):
+                limits = self._limits(here, there)
+                worst = load(i, j, limits)
+                if worst <= 1 + 1e-9 or moved[j] - moved[i] <= step:
                     break
                 if j == i + 1:
-                    parts[i] = int(np.ceil(min(span / reach if reach > 0 else np.inf, (moved[j] - moved[i]) / self.step)))
+                    parts[i] = int(np.ceil(min(worst, (moved[j] - moved[i]) / self.step)))
                     break
-                j = farthest(i, reach)
+                j = farthest(i, limits)
             chosen.append(j)
             i, here = j, there
         return chosen, parts
 
-    def _allowance(self, a: Sample, b: Sample) -> float:
-        """How many strides (:meth:`_walk`) the bodies may travel between two samples ``a``, ``b`` so that
-        no pair comes closer than the reserve in between: a pair with distances d_a, d_b at the
-        ends keeps (d_a + d_b − travel)/2, so each slot may travel d_a + d_b − 2·reserve (a slot
-        with no pair reported at either end, 2 strides: its margin at both); none where the held
-        tube is still seated."""
+    def _limits(self, a: Sample, b: Sample) -> list[tuple[int, float]] | None:
+        """How far a hop between samples ``a`` and ``b`` may take the slots whose distances allow
+        less than the two strides it may take every slot (:meth:`_walk`): a pair with distances
+        d_a, d_b at the ends keeps (d_a + d_b − travel)/2, so the slot may travel d_a + d_b −
+        2·reserve [m] (a slot with no pair reported at either end: its margin at both, two
+        strides). Each such slot with that travel; None where the held tube is still seated
+        (then only the step)."""
         if a.seated or b.seated:
-            return 0.0
-        best, margins = 2.0, self.margins
+            return None
+        limits, margins, strides = [], self.margins, self.strides
         for slot in a.near.keys() | b.near.keys():
             gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * self.reserve
-            best = min(best, gap * self.per_stride[slot])
-        return best
+            if gap < 2 * strides[slot]:
+                limits.append((slot, gap))
+        return limits
 
     def _sample(self, t: Trajectory, i: int) -> Sample:
         """Pose sample ``i`` of ``t`` in MuJoCo (the arm, the fingers and the held tube, or its park) and measure it."""
