@@ -62,7 +62,8 @@ from .scene import PARK, TUBES, CellModel, build_cell
 from .task import Task
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
-CHUNKS_PER_WORKER = 4
+CHUNKS_PER_WORKER = 4  # at least this many ranges of points per worker process, taken as workers free up
+POINTS_PER_CHUNK = 200  # at most this many admissible points a range (~6 s): the last ranges of the workers end close together
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
 UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
@@ -452,7 +453,8 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         workers = 1 if given else max(1, min(os.cpu_count() or 1, len(admissible) // POINTS_PER_WORKER))
     workers = max(1, min(workers, len(admissible)))
     # several ranges per worker, taken as workers free up: the points' cycles differ in length
-    chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), workers if workers == 1 else CHUNKS_PER_WORKER * workers) if chunk.size]
+    ranges = workers if workers == 1 else max(CHUNKS_PER_WORKER * workers, -(-len(admissible) // POINTS_PER_CHUNK))
+    chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), ranges) if chunk.size]
     geometry = LiftGeometry.from_task(task)
     progress = tqdm(total=len(admissible), desc="replay", unit="point", disable=None, file=sys.stderr)  # a bar on a terminal only
     if workers == 1:
