@@ -156,3 +156,42 @@ def test_demo_without_opengl_does_the_rest(tmp_path):
     assert {"program.json", "report.json", "junit.xml", "krl", "workspace_map.png"} <= names
     assert not any(name.endswith(".mp4") for name in names)
     assert sorted(p.name for p in (out / "krl").iterdir()) == ["paper_box.dat", "paper_box.src"]
+
+
+def _on_a_terminal(args: list[str]) -> tuple[int, str]:
+    """Run ``vjsim args`` with a terminal (a pseudo-terminal of 120 columns) for its output: exit code and what it showed."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: vjsim, on the terminal
+        os.execv(sys.executable, [sys.executable, "-m", "vjsim", *args])
+    fcntl.ioctl(fd, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
+    shown = []
+    while True:
+        try:
+            data = os.read(fd, 65536)
+        except OSError:  # the child has gone
+            break
+        if not data:
+            break
+        shown.append(data)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status), b"".join(shown).decode(errors="replace")
+
+
+def test_placement_shows_its_progress_on_a_terminal_and_not_in_a_log(tmp_path):
+    """The placement (~10 s for the paper's box) shows a bar for its screening and one for its
+    exact evaluations on a terminal; in a log (a pipe) no bar."""
+    from vjsim.task import builtin_task_path
+
+    task = str(builtin_task_path("paper_box"))
+    code, shown = _on_a_terminal(["place", task, "--out", str(tmp_path / "terminal"), "--no-plots"])
+    assert code == 0, shown
+    screen = [line for line in shown.replace("\r", "\n").splitlines() if line.startswith("place: screen:")]
+    assert len(screen) > 2 and "0%" in screen[0] and " 100%" in screen[-1] and "placement/s" in screen[-1]
+    assert "place: optimise: 100%" in shown and "7/7" in shown
+    logged = subprocess.run([sys.executable, "-m", "vjsim", "place", task, "--out", str(tmp_path / "log"), "--no-plots"], capture_output=True, text=True)
+    assert logged.returncode == 0 and logged.stderr == "" and "placement of paper-box" in logged.stdout

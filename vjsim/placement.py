@@ -38,13 +38,16 @@ from __future__ import annotations
 import contextlib
 import json
 import re
+import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.stats import qmc
+from tqdm import tqdm
 
 from .cycle import CyclePlanner
 from .cycletime import planned_cycle_time
@@ -210,6 +213,7 @@ class Evaluator:
         self.task, self.robot, self.objective = task, robot, objective
         self.cell = build_cell(task, robot, visuals=False, pool=1)  # the box is moved in it for the overlap test
         self.screens = self.exacts = 0
+        self.screened: Callable[[int], object] = lambda n: None  # told how many placements each screen adds (a progress bar)
         self.slots = list(range(8)) if task.config is None else [task.config]
         geometry = LiftGeometry.from_task(task)
         self.local = np.c_[geometry.points, np.ones(task.n_points)] @ np.linalg.inv(task.T_base_box).T  # grid points in the box frame
@@ -255,6 +259,7 @@ class Evaluator:
             with ThreadPoolExecutor(2) as pool:
                 out = list(pool.map(self._screen_sweep, offsets))
         self.screens += len(out)
+        self.screened(len(out))
         return out
 
     def _placed(self, offset: np.ndarray) -> tuple[Task, float, Candidate | None]:
@@ -421,9 +426,11 @@ def place_box(task: Task, robot: Robot) -> PlacementResult:
     evaluator = Evaluator(task, robot, objective)
     bounds, free = _free(task)
     home = np.clip(np.zeros(6), bounds[:, 0], bounds[:, 1])  # C0, or the region's point nearest to it
+    size, starts, most = SEARCH[bool(evaluator.tables)]
+    bar = tqdm(total=most if free.size else 1, desc="place: screen", unit="placement", disable=None, leave=False, file=sys.stderr)  # a bar on a terminal only
+    evaluator.screened = bar.update
     screened = evaluator.screen(home[None])
     if free.size:
-        size, starts, most = SEARCH[bool(evaluator.tables)]
         sobol = qmc.Sobol(len(free), scramble=True, seed=0).random(size)
         design = np.tile(home, (size, 1))
         design[:, free] = qmc.scale(sobol, bounds[free, 0], bounds[free, 1])
@@ -438,8 +445,13 @@ def place_box(task: Task, robot: Robot) -> PlacementResult:
             finalists.append(c)
         if len(finalists) == FINALISTS:
             break
-    before, before_outcome = evaluator.exact(np.zeros(6))
-    evaluated = [(before, before_outcome)] + [evaluator.exact(np.array(c.offset)) for c in finalists]
+    bar.total = bar.n  # (the budget, less what the pattern search left)
+    bar.refresh()
+    bar.close()
+    evaluator.screened = lambda n: None  # (the maps screen more, after the search)
+    offsets = [np.zeros(6)] + [np.array(c.offset) for c in finalists]
+    evaluated = [evaluator.exact(offset) for offset in tqdm(offsets, desc="place: optimise", unit="placement", disable=None, leave=False, file=sys.stderr)]
+    before, before_outcome = evaluated[0]
     after, outcome = evaluated[0]
     for candidate, result in evaluated[1:]:
         if better(candidate, after, objective):
