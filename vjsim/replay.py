@@ -30,12 +30,10 @@ samples. :func:`replay_program` refuses a clearance below the step.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import signal
 import sys
 from bisect import bisect_right
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
@@ -60,6 +58,7 @@ from .program import Program, ProgramPoint
 from .robots import Robot
 from .scene import PARK, TUBES, CellModel, build_cell
 from .task import Task
+from .workers import in_processes
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
 CHUNKS_PER_WORKER = 4  # at least this many ranges of points per worker process, taken as workers free up
@@ -463,27 +462,8 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         for chunk in chunks:
             results.append(_replay_points(chunk, program, replayer))
             progress.update(len(chunk))
-    else:
-        # fork where the platform has it: the workers inherit the compiled cell, and a spawned worker
-        # would re-import the caller's main module (breaking scripts without a main guard); forking
-        # before any OpenGL context exists is safe
-        context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        # the program goes to each worker once, with its cell: a work item is a range of indices, small
-        # enough that the pipe to the workers never fills (with the program in every item, its feeder
-        # thread could block on a write to terminated workers, and hang the exit: CPython gh-107219)
-        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=(program, cell, robot, geometry, step))
-        try:
-            results = []
-            futures = [pool.submit(_replay_points, chunk) for chunk in chunks]  # (not pool.map: its generator, interrupted, cancels the futures that the executor then fails to fail, with a traceback)
-            for chunk, future in zip(chunks, futures):
-                results.append(future.result())
-                progress.update(len(chunk))
-            pool.shutdown()  # (inside: a signal while the workers wind down is handled as during their work)
-        except BaseException:  # interrupted or terminated: stop the workers now, not after their ranges
-            for child in multiprocessing.active_children():
-                child.terminate()
-            pool.shutdown()  # (the executor finds its workers gone and fails every future; cancelling them first made it trip over the cancelled ones, and hang)
-            raise
+    else:  # the program goes to each worker once, with its cell: a work item is a range of indices
+        results = in_processes(_replay_points, chunks, workers, _start_worker, (program, cell, robot, geometry, step), done=lambda chunk: progress.update(len(chunk)))
     progress.close()
     for chunk, result in zip(chunks, results):
         for i, report in zip(chunk, result):

@@ -1,0 +1,41 @@
+"""Work spread over worker processes, stopped with the caller.
+
+:func:`in_processes` runs ``fn(item)`` for each item on a pool of processes, forked where the
+platform has it (the workers inherit what the caller has built, and a spawned worker would
+re-import the caller's main module, breaking scripts without a main guard). A forked worker must
+not draw: it inherits the caller's OpenGL state, and two films forked from a process that had
+made a context deadlocked in Mesa. Items are taken in order as workers free up; the results come
+back in order. An interrupt, a SIGTERM or any error in the caller terminates every worker at once
+and is raised again, so nothing runs on. Items and results travel through pipes: keep them small,
+and give what every item needs once per worker, through the initialiser (a large item in the
+queue to terminated workers could block its feeder thread, and hang the exit: CPython gh-107219).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+
+def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, initializer: Callable[..., None] | None = None, initargs: tuple = (),
+                 done: Callable[[Any], None] | None = None) -> list[Any]:  # fmt: skip
+    """``[fn(item) for item in items]`` on ``workers`` processes, each started with
+    ``initializer(*initargs)``; ``done(item)`` is called as each result arrives, in order (a progress bar)."""
+    context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=initializer, initargs=initargs)
+    try:
+        futures = [pool.submit(fn, item) for item in items]  # (not pool.map: its generator, interrupted, cancels the futures that the executor then fails to fail, with a traceback)
+        results = []
+        for item, future in zip(items, futures):
+            results.append(future.result())
+            if done is not None:
+                done(item)
+        pool.shutdown()  # (inside: a signal while the workers wind down is handled as during their work)
+    except BaseException:  # interrupted or terminated: stop the workers now, not after their items
+        for child in multiprocessing.active_children():
+            child.terminate()
+        pool.shutdown()  # (the executor finds its workers gone and fails every future; cancelling them first made it trip over the cancelled ones, and hang)
+        raise
+    return results
