@@ -191,6 +191,10 @@ def test_a_box_of_more_tubes_than_the_triangles_afford_is_one_textured_block():
     assert np.all(image[red] == drawn.shade) and not np.all(drawn.shade == [51, 204, 51])
     drawn.show(m, 7, True)
     assert np.array_equal(image, before)
+    long = build_cell(parse_task_text(TASK.replace("count = [3, 4]", "count = [2, 400]"), "long.toml"), robot, tube_faces=0)
+    assert long.drawn_tubes.c == 2048 // 400  # fewer texels a tube
+    uv = long.model.mesh_texcoord
+    assert np.isclose(uv[:, 1], 0.5 / 400).any() and np.isclose(uv[:, 1], 1 - 0.5 / 400).any() and np.isclose(uv[:, 0], 0.25).any()  # the sides: the outer rows' middles
 
 
 @pytest.mark.parametrize("half", [(0.0015, 0.0015, 0.04), (0.001, 0.0004, 0.0125), (0.05, 0.05, 0.2), (0.03, 0.02, 0.025)], ids=["tube", "finger", "link", "housing"])

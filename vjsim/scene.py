@@ -17,8 +17,8 @@ far below the cell. MuJoCo reports the same contacts as with every tube present,
 step that does not grow with the box. For the film (``visuals``) the tubes are drawn as merged
 meshes of up to :data:`TUBES_PER_MESH` tubes of one colour, whose vertices :class:`TubeMeshes`
 collapses to hide a tube, or, in a box of more tubes than :data:`TUBE_FACES` affords, as one
-block textured with the tubes' tops (:class:`TubeTexture`), so that a frame costs the same for
-any number of tubes.
+block textured with the tubes' tops (:class:`TubeTexture`), so that the tubes of any box cost a
+frame at most that many triangles.
 
 Contact filtering by bit masks:
 
@@ -558,7 +558,7 @@ def _add_tube_block(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray, floo
     sc, C = task.scene, task.T_base_box
     lo, hi = -0.5 * np.array(task.pitch), (np.array(task.count) - 0.5) * np.array(task.pitch)
     image = _tube_image(task, tube_rgba, floor_rgba)
-    edge = 0.5 * TUBE_TEXELS / np.array(image.shape[1::-1])  # (u, v) of the middle of the first column and row of tubes
+    edge = 0.5 / np.array(task.count)  # (u, v) of the middle of the first column and row of tubes
     x, y, top, bottom = (lo[0], hi[0]), (lo[1], hi[1]), 0.0, -sc.tube_height
     faces = [  # corners counter-clockwise seen from outside, with their (u, v)
         [((x[0], y[0], top), (0, 0)), ((x[1], y[0], top), (1, 0)), ((x[1], y[1], top), (1, 1)), ((x[0], y[1], top), (0, 1))],
