@@ -8,7 +8,8 @@ and clearance scaled with the pitch; the replay step is the clearance where that
   process), against the proof with samples a step apart (no lookahead) in the same run, and
   MuJoCo's floor (``mj_kinematics`` + ``mj_collision`` at home); goal: the 50 × 50 per-sample cost
   within 1.5× of 10 × 10;
-- samples per second of the whole 25 × 25 replay with 1 and 2 processes (goal ≥ 1.7×);
+- samples per second of the whole 25 × 25 replay with 1 and 2 processes, in turn, the best of two
+  each (goal ≥ 1.7×);
 - program.json at 100 × 100: write time and size, schema 2 against schema 1 (indented lists) of
   the same program in the same run;
 - the film's frames per second (EGL, :mod:`bench_render`);
@@ -29,6 +30,7 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scaled import scaled_task  # noqa: E402
@@ -108,12 +110,14 @@ def main() -> None:
               f"MuJoCo floor {floor_cost(task, robot) * 1e6:.1f} us", flush=True)  # fmt: skip
     print(f"per-sample cost 50 x 50 / 10 x 10: {costs[50] / costs[10]:.2f} (goal <= 1.5); 100 x 100 / 10 x 10: {costs[100] / costs[10]:.2f}")
     paper = programs[25]
-    times = {}
-    for workers in (1, 2):
-        start = time.perf_counter()
-        replay = replay_program(paper, robot, workers=workers)
-        times[workers] = time.perf_counter() - start
-        print(f"25 x 25 replay, {workers} process{'es' if workers > 1 else ''}: {replay.steps:,} samples in {times[workers]:.1f} s ({replay.steps / times[workers]:,.0f} samples/s)", flush=True)
+    times = {1: np.inf, 2: np.inf}
+    for _ in range(2):  # 1 and 2 processes in turn, the best of two each: this machine's speed drifts within minutes
+        for workers in times:
+            start = time.perf_counter()
+            replay = replay_program(paper, robot, workers=workers)
+            seconds = time.perf_counter() - start
+            times[workers] = min(times[workers], seconds)
+            print(f"25 x 25 replay, {workers} process{'es' if workers > 1 else ''}: {replay.steps:,} samples in {seconds:.1f} s ({replay.steps / seconds:,.0f} samples/s)", flush=True)
     print(f"2 processes: {times[1] / times[2]:.2f}x (goal >= 1.7)")
     program_files(programs[100])
     env = dict(os.environ, MUJOCO_GL="egl")

@@ -268,12 +268,28 @@ def test_clearance_below_the_step_is_refused(clean):
 
 
 def test_ranges_of_points_on_two_processes_give_the_same_report(clean):
+    from vjsim.replay import point_ranges
     from vjsim.report import report_dict
 
+    assert len(point_ranges(list(range(9)), 2)) == 3 and len(point_ranges([0, 1, 2, 3, 4, 6, 7, 8], 3)) == 4  # both replays below are split
     one, two = replay_program(clean, KR6, workers=1), replay_program(clean, KR6, workers=2)
     assert report_dict(clean, one) == report_dict(clean, two) and one.steps > 0
     tampered = _tampered(clean, 5, admissible=False)  # a gap in the middle of a range
     assert report_dict(tampered, replay_program(tampered, KR6, workers=1)) == report_dict(tampered, replay_program(tampered, KR6, workers=3))
+
+
+def test_ranges_shrink_towards_the_end_and_cover_every_point_in_order():
+    """The guided schedule: the workers' last ranges are short, so they finish close together."""
+    from vjsim.replay import MIN_CHUNK, POINTS_PER_CHUNK, point_ranges
+
+    points = [i for i in range(12_000) if i % 7]  # admissible points with gaps
+    ranges = point_ranges(points, 2)
+    assert [i for r in ranges for i in r] == points
+    sizes = [len(r) for r in ranges]
+    assert sizes[0] == POINTS_PER_CHUNK and max(sizes) == POINTS_PER_CHUNK and min(sizes) >= MIN_CHUNK
+    assert all(a >= b for a, b in zip(sizes[:-2], sizes[1:-1]))  # non-increasing, but for the last (what is left)
+    assert max(sizes[-4:]) < 2 * MIN_CHUNK  # the tail: the last ranges of each worker are short
+    assert point_ranges(points, 1) == [points] and point_ranges([], 2) == []
 
 
 def test_readme_check_table_is_the_registry():

@@ -61,8 +61,8 @@ from .task import Task
 from .workers import in_processes
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
-CHUNKS_PER_WORKER = 4  # at least this many ranges of points per worker process, taken as workers free up
-POINTS_PER_CHUNK = 200  # at most this many admissible points a range (~6 s): the last ranges of the workers end close together
+POINTS_PER_CHUNK = 200  # at most this many admissible points a range of points (~6 s at 100 x 100), taken as workers free up
+MIN_CHUNK = 10  # at least this many: a range starts by planning the previous point's cycle again (~3 ms)
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
 UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
@@ -451,9 +451,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     if workers is None:
         workers = 1 if given else max(1, min(os.cpu_count() or 1, len(admissible) // POINTS_PER_WORKER))
     workers = max(1, min(workers, len(admissible)))
-    # several ranges per worker, taken as workers free up: the points' cycles differ in length
-    ranges = workers if workers == 1 else max(CHUNKS_PER_WORKER * workers, -(-len(admissible) // POINTS_PER_CHUNK))
-    chunks = [chunk.tolist() for chunk in np.array_split(np.array(admissible, dtype=int), ranges) if chunk.size]
+    chunks = point_ranges(admissible, workers)
     geometry = LiftGeometry.from_task(task)
     progress = tqdm(total=len(admissible), desc="replay", unit="point", disable=None, file=sys.stderr)  # a bar on a terminal only
     if workers == 1:
@@ -470,6 +468,25 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
             reports[i].failures += report.failures
             reports[i].steps, reports[i].motions = report.steps, report.motions
     return Replay(reports, sum(r.steps for r in reports), step, clearance, task.source, cell_differences(program.task, task))
+
+
+def point_ranges(points: list[int], workers: int) -> list[list[int]]:
+    """Contiguous ranges of ``points`` (admissible grid indices, in order) for ``workers``
+    processes that take them in order as they free up: one range for one worker; else each range
+    a share of the points left (1 / (2 · workers), within :data:`MIN_CHUNK` (less in a program of
+    fewer points) and :data:`POINTS_PER_CHUNK`; the last takes what is left), so that the ranges shrink towards the end and the workers finish
+    close together however the points' cycles differ in length (OpenMP's *guided* schedule)."""
+    if workers <= 1:
+        return [list(points)] if points else []
+    least = min(MIN_CHUNK, -(-len(points) // (2 * workers)))  # (a small program is still split)
+    ranges, start = [], 0
+    while start < len(points):
+        size = min(max(-(-(len(points) - start) // (2 * workers)), least), POINTS_PER_CHUNK)
+        if len(points) - start - size < least:  # no short range after this one
+            size = len(points) - start
+        ranges.append(list(points[start : start + size]))
+        start += size
+    return ranges
 
 
 _WORKER: tuple[Program, Replayer] | None = None
