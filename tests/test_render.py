@@ -10,12 +10,16 @@ import numpy as np
 import pytest
 from cells import kr6_cell
 
+from vjsim.cycle import CyclePlanner
+from vjsim.exporters.sequence import build_sequence
+from vjsim.lift import LiftGeometry
 from vjsim.pipeline import optimize_task
 from vjsim.program import write_program
-from vjsim.render import Film, RenderOptions, _turned_away, film_cell, render_video
+from vjsim.render import Film, RenderOptions, _turned_away, film_cell, plan_shots, render_video
 from vjsim.replay import replay_program
 from vjsim.report import point_statuses, report_dict
 from vjsim.robots import load_robot
+from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
 
 TASK = kr6_cell("film")
@@ -54,6 +58,27 @@ def test_video_frames_sizes_change_and_decode(tmp_path, film_program, egl):
     still = iio.imread(tmp_path / "stills" / "overview.png")
     assert still.shape == (240, 320, 3) and still.std() > 20
     assert sorted(p.name for p in tmp_path.iterdir()) == ["stills", "unload.gif", "unload.mp4"]
+
+
+def test_a_real_time_film_shows_each_motion_at_every_frame_time(film_program):
+    """Real time: the motions of the exported cycle at every 1/fps of their durations, planned
+    anew there; checked against the same cycle planned every millisecond, interpolated."""
+    robot, task = load_robot(film_program.robot), film_program.task
+    sequence = build_sequence(film_program, robot)
+    fps = 25
+    shots = plan_shots(sequence, film_cell(task, robot, ["passed"] * 4), dataclasses.replace(SMALL, realtime=True, fps=fps, points=(1,)))
+    (previous, moves) = sequence.moves[:2]
+    assert moves.index == 1 and np.array_equal(shots[0].q, previous.cycle.motions[-1].q[-1])  # the film opens where point 0's cycle left the arm
+    fine = CyclePlanner(task, robot, LiftGeometry.from_task(task), 5e-4, build_cell(task, robot, visuals=False).reach, sample_time=1e-3)
+    k = 1
+    for motion in fine.plan_point(1, moves.point, shots[0].q).motions:
+        times = np.append(np.arange(1 / fps, motion.duration - 0.5 / fps, 1 / fps), motion.duration)
+        planned = np.concatenate([[0.0], np.cumsum(motion.dt)])
+        for t in times:
+            expected = [np.interp(t, planned, motion.q[:, j]) for j in range(6)]
+            assert np.abs(shots[k].q - expected).max() < 1e-4, (motion.motion, t)  # a frame one period off would be ~0.05 rad off
+            k += 1
+    assert k == len(shots) > 20
 
 
 def test_failure_colour_appears_for_a_failing_point(tmp_path, film_program, egl):

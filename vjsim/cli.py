@@ -430,6 +430,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = prepare_output_dir(args.out, "--out")
     backend, skipped = _video_backend(args)  # before anything imports mujoco
     from .exporters import ExportOptions, export_program
+    from .exporters.sequence import build_sequence
     from .pipeline import run_task
     from .report import point_statuses
     from .robots import load_robot
@@ -443,7 +444,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     outcome = run_task(task, robot, out)
     optimized, validated, t_validate = outcome.optimized, outcome.validated, outcome.validate_seconds
     program = optimized.program
-    krl = export_program(program, robot, prepare_output_dir(out / "krl", "--out"), "krl", ExportOptions(name=task.name, base="box"))  # BASE: where to put the box
+    sequence = build_sequence(program, robot)  # the validated cycle, planned once for the export and the films
+    krl = export_program(program, robot, prepare_output_dir(out / "krl", "--out"), "krl", ExportOptions(name=task.name, base="box"), sequence=sequence)  # BASE: where to put the box
     files = optimized.files + validated.files + krl
     video = f"skipped: {skipped}"
     if backend is not None:
@@ -455,8 +457,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         first, filmed = k * task.count[1], min(DEMO_TUBES, task.count[1])
         row = RenderOptions(realtime=True, points=tuple(range(first, first + filmed)), quiet=args.quiet)
         box = RenderOptions(frames_per_motion=2, max_frames=600, quiet=args.quiet)
-        frames = render_video(program, robot, statuses, out / "row.mp4", row).frames
-        frames += render_video(program, robot, statuses, out / "unload.mp4", box, out / "stills").frames
+        frames = render_video(program, robot, statuses, out / "row.mp4", row, sequence=sequence).frames
+        frames += render_video(program, robot, statuses, out / "unload.mp4", box, out / "stills", sequence).frames
         files += [out / "row.mp4", out / "unload.mp4", out / "stills" / "first_frame.png", out / "stills" / "overview.png"]
         video = f"{frames} frames with MUJOCO_GL={backend}: {filmed} tubes of row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
     summary = validated.report["summary"]

@@ -29,11 +29,11 @@ from PIL import Image, ImageDraw, ImageFont
 from tqdm import tqdm
 
 from .cameras import CAMERAS
-from .cycle import CyclePlanner, Trajectory
+from .cycle import Trajectory
 from .errors import EnvironmentUnsupported, InputError
+from .exporters.sequence import MotionSequence, build_sequence
 from .files import atomic_path
 from .geometry import wrap_angle
-from .lift import LiftGeometry
 from .program import Program
 from .report import FAILED, NOT_ADMISSIBLE, PASSED
 from .robots import Robot
@@ -42,7 +42,6 @@ from .task import Task
 
 STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
 STATUS_TEXT = {PASSED: "PASSED", FAILED: "FAILED", NOT_ADMISSIBLE: "NOT ADMISSIBLE"}
-FILM_STEP = 5e-3  # [m] the film samples the cycle more coarsely than the replay
 _RND_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
 
@@ -285,42 +284,48 @@ class _Shot:
     opening: float = 0.0
 
 
-def _pick(trajectory: Trajectory, options: RenderOptions) -> np.ndarray:
-    """Step indices of a motion to film, after its start (the previous motion's last frame) up to its end."""
-    n = len(trajectory.q)
+def _filmed(motion: Trajectory, options: RenderOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frames of a motion after its start (the previous motion's last frame) up to its end:
+    joint values ``(f, 6)`` [rad], TCP poses ``(f, 4, 4)`` and finger openings ``(f,)`` [m]. In
+    real time the motion at every frame's time (``options.fps``), planned anew there; in a
+    time-lapse ``options.frames_per_motion`` of its samples, evenly along it."""
     if options.realtime:
-        t = np.concatenate([[0.0], np.cumsum(trajectory.dt)])
-        times = np.append(np.arange(1.0 / options.fps, t[-1], 1.0 / options.fps), t[-1])
-        return np.unique(np.searchsorted(t, times).clip(1, n - 1))
-    return np.unique(np.linspace(0, n - 1, options.frames_per_motion + 1)[1:].round().astype(int).clip(1, n - 1))
+        d, period = motion.duration, 1.0 / options.fps
+        motion = motion.resample(np.append(np.arange(period, d - 0.5 * period, period) / d, 1.0) if d > 0.0 else np.ones(1))
+        return motion.q, motion.T_tcp, motion.opening
+    n = len(motion.q)
+    steps = np.unique(np.linspace(0, n - 1, options.frames_per_motion + 1)[1:].round().astype(int).clip(1, n - 1))
+    return motion.q[steps], motion.T_tcp[steps], motion.opening[steps]
 
 
-def plan_shots(program: Program, planner: CyclePlanner, cell: CellModel, options: RenderOptions) -> list[_Shot]:
-    """The frames of the selected points in unload order, subsampled to ``options.max_frames``.
-
-    Every admissible point up to the last selected one is planned, filmed or not, so that the
-    robot's path stays continuous.
-    """
+def plan_shots(sequence: MotionSequence, cell: CellModel, options: RenderOptions) -> list[_Shot]:
+    """The frames of the selected points in unload order, subsampled to ``options.max_frames``,
+    from the program's motion sequence (:func:`~vjsim.exporters.sequence.build_sequence`: the
+    validated cycle, as exported). The film opens on the pose before the first selected point's
+    first motion; the motions of the points before it carry the robot there."""
+    program = sequence.program
     selected = set(range(len(program.points)) if options.points is None else options.points)
-    q = planner.robot.home.copy()
-    opened = planner.stroke
+    q = sequence.robot.home.copy()
+    opened = program.task.gripper.stroke
     shots: list[_Shot] = []
-    first = min(selected)
-    for index, point in enumerate(program.points[: max(selected) + 1]):
-        if not point.admissible:
+    first, last = min(selected), max(selected)
+    for index, _, moves in sequence.in_order():
+        if index > last:
+            break
+        if moves is None:
             if index in selected:
                 shots.append(_Shot(q, None, index, False, opened))
             continue
         gripped = False
-        for motion in planner.plan_point(index, point, q).motions:
+        for motion in moves.cycle.motions:
             gripped |= motion.holding
-            if index >= first and not shots:  # the film opens on the pose before the first motion
+            if index >= first and not shots:
                 shots.append(_Shot(motion.q[0], None, index, False, opened))
             if index in selected:
-                steps = _pick(motion, options)
-                tubes = cell.tube_poses(motion.T_tcp[steps]) if motion.holding else None
-                for k, i in enumerate(steps):
-                    shots.append(_Shot(motion.q[i], None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped, float(motion.opening[i])))
+                frames, T_tcp, opening = _filmed(motion, options)
+                tubes = cell.tube_poses(T_tcp) if motion.holding else None
+                for k, qk in enumerate(frames):
+                    shots.append(_Shot(qk, None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped, float(opening[k])))
             q = motion.q[-1]
     if len(shots) > options.max_frames:
         keep = np.unique(np.linspace(0, len(shots) - 1, options.max_frames).round().astype(int))
@@ -355,12 +360,13 @@ def _writer(path: Path, fps: int):
     return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
 
 
-def render_video(program: Program, robot: Robot, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None) -> RenderStats:
-    """Film the selected points of ``program`` (for its ``robot``) into ``out`` (.mp4 or .gif), atomically; optional stills."""
+def render_video(program: Program, robot: Robot, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None,
+                 sequence: MotionSequence | None = None) -> RenderStats:  # fmt: skip
+    """Film the selected points of ``program`` (for its ``robot``) into ``out`` (.mp4 or .gif), atomically; optional stills.
+    ``sequence``: the program's motion sequence, where the caller has planned it already (default: planned here)."""
     out = check_video_path(out)
     cell = film_cell(program.task, robot, statuses)
-    planner = CyclePlanner(program.task, robot, LiftGeometry.from_task(program.task), FILM_STEP, cell.reach)
-    shots = plan_shots(program, planner, cell, options)
+    shots = plan_shots(sequence or build_sequence(program, robot), cell, options)
     if not shots:
         raise InputError("no frames: the selected points have no motions", key="points")
     film = Film(cell, options)

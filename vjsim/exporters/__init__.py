@@ -58,10 +58,12 @@ def default_format(robot: Robot) -> str:
     return VENDOR_FORMATS.get(robot.vendor, "csv")
 
 
-def export_program(program: Program, robot: Robot, folder: Path, format: str, options: ExportOptions, source: str = "<program>") -> list[Path]:
+def export_program(program: Program, robot: Robot, folder: Path, format: str, options: ExportOptions, source: str = "<program>",
+                   sequence: MotionSequence | None = None) -> list[Path]:  # fmt: skip
     """Write ``program`` (for its ``robot``) in ``format`` into ``folder`` as one set; returns the
     paths. InputError for an unknown format or a program a controller must not be given
-    (naming ``source`` and the key)."""
+    (naming ``source`` and the key). ``sequence``: the program's motion sequence
+    (:func:`~.sequence.build_sequence`), where the caller has planned it already (default: planned here)."""
     if format not in FORMATS:
         raise InputError(f"unknown format {format!r}; available: {', '.join(FORMATS)}", key="format")
     maker = next((v for v, f in VENDOR_FORMATS.items() if f == format), None)
@@ -69,4 +71,4 @@ def export_program(program: Program, robot: Robot, folder: Path, format: str, op
         raise InputError(f"{format} is the language of {maker.upper()} controllers; {robot.name} is {robot.vendor.upper()}'s: use --format {VENDOR_FORMATS[robot.vendor]}",
                          source=source, key="format")  # fmt: skip
     check_commandable(program, robot, source)
-    return write_set(FORMATS[format](build_sequence(program, robot), folder, options))
+    return write_set(FORMATS[format](sequence or build_sequence(program, robot), folder, options))
