@@ -195,3 +195,17 @@ def test_placement_shows_its_progress_on_a_terminal_and_not_in_a_log(tmp_path):
     assert "place: optimise: 100%" in shown and "7/7" in shown
     logged = subprocess.run([sys.executable, "-m", "vjsim", "place", task, "--out", str(tmp_path / "log"), "--no-plots"], capture_output=True, text=True)
     assert logged.returncode == 0 and logged.stderr == "" and "placement of paper-box" in logged.stdout
+
+
+def test_export_shows_its_planning_on_a_terminal_and_not_in_a_log(tmp_path, small_program):
+    """Planning every point's cycle takes ~2.5 ms a point (25 s for 10,000): a bar on a terminal."""
+    from vjsim.program import write_program
+
+    path = tmp_path / "program.json"
+    write_program(small_program, path)
+    code, shown = _on_a_terminal(["export", str(path), "--out", str(tmp_path / "terminal")])
+    assert code == 0, shown
+    bars = [line for line in shown.replace("\r", "\n").splitlines() if line.startswith("plan:")]
+    assert bars and f"0/{len(small_program.points)} " in bars[0] and "point" in bars[0]  # (16 points plan in 0.05 s: the bar leaves before it moves)
+    logged = subprocess.run([sys.executable, "-m", "vjsim", "export", str(path), "--out", str(tmp_path / "log")], capture_output=True, text=True)
+    assert logged.returncode == 0 and logged.stderr == "" and "csv export of small-box" in logged.stdout  # (the paper robot is generic: CSV)

@@ -444,7 +444,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     outcome = run_task(task, robot, out)
     optimized, validated, t_validate = outcome.optimized, outcome.validated, outcome.validate_seconds
     program = optimized.program
-    sequence = build_sequence(program, robot)  # the validated cycle, planned once for the export and the films
+    sequence = build_sequence(program, robot, progress=not args.quiet)  # the validated cycle, planned once for the export and the films
     krl = export_program(program, robot, prepare_output_dir(out / "krl", "--out"), "krl", ExportOptions(name=task.name, base="box"), sequence=sequence)  # BASE: where to put the box
     files = optimized.files + validated.files + krl
     video = f"skipped: {skipped}"

@@ -366,7 +366,7 @@ def render_video(program: Program, robot: Robot, statuses: list[str], out: Path,
     ``sequence``: the program's motion sequence, where the caller has planned it already (default: planned here)."""
     out = check_video_path(out)
     cell = film_cell(program.task, robot, statuses)
-    shots = plan_shots(sequence or build_sequence(program, robot), cell, options)
+    shots = plan_shots(sequence or build_sequence(program, robot, progress=not options.quiet), cell, options)
     if not shots:
         raise InputError("no frames: the selected points have no motions", key="points")
     film = Film(cell, options)

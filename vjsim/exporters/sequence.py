@@ -7,10 +7,12 @@ left out with the optimiser's reason; the retreat home after the last point.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from ..cycle import CyclePlanner, PointCycle, Trajectory
 from ..errors import InputError
@@ -89,13 +91,15 @@ def check_unambiguous(robot: Robot, q: np.ndarray, code: Callable[[np.ndarray], 
             raise InputError(f"{where}: the configuration data {mine} also select the joint values ({deg}) deg inside the limits", key=key)
 
 
-def build_sequence(program: Program, robot: Robot) -> MotionSequence:
-    """Plan the validated cycle of every admissible point of ``program`` once."""
+def build_sequence(program: Program, robot: Robot, progress: bool = True) -> MotionSequence:
+    """Plan the validated cycle of every admissible point of ``program`` once (~2.5 ms a point:
+    ``progress`` shows a bar on a terminal)."""
     task = program.task
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), PLAN_STEP, build_cell(task, robot, visuals=False, pool=1).reach)
     q = robot.home.copy()
     moves, left_out = [], []
-    for i, point in enumerate(program.points):
+    bar = tqdm(program.points, desc="plan", unit="point", disable=None if progress else True, leave=False, file=sys.stderr)  # a bar on a terminal only
+    for i, point in enumerate(bar):
         if not point.admissible:
             left_out.append((i, point.reason()))
             continue
