@@ -363,10 +363,14 @@ def _writer(path: Path, fps: int):
 def render_video(program: Program, robot: Robot, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None,
                  sequence: MotionSequence | None = None) -> RenderStats:  # fmt: skip
     """Film the selected points of ``program`` (for its ``robot``) into ``out`` (.mp4 or .gif), atomically; optional stills.
-    ``sequence``: the program's motion sequence, where the caller has planned it already (default: planned here)."""
+    ``sequence``: the program's motion sequence, where the caller has planned it already (default:
+    planned here, up to the last selected point)."""
     out = check_video_path(out)
     cell = film_cell(program.task, robot, statuses)
-    shots = plan_shots(sequence or build_sequence(program, robot, progress=not options.quiet), cell, options)
+    if sequence is None:
+        last = len(program.points) if options.points is None else max(options.points, default=-1) + 1
+        sequence = build_sequence(replace(program, points=program.points[:last]), robot, progress=not options.quiet)
+    shots = plan_shots(sequence, cell, options)
     if not shots:
         raise InputError("no frames: the selected points have no motions", key="points")
     film = Film(cell, options)
