@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+from machine import Steal  # noqa: E402
 
 
 def measure(timelapse: bool, frames: int = 120) -> None:
@@ -100,7 +101,9 @@ def main() -> None:
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        measure(args.timelapse)
+        with Steal() as steal:
+            measure(args.timelapse)
+        print(f"{os.environ['MUJOCO_GL']}: figures measured{steal.note or ' (CPU steal not measurable here)'}")
         return
     for backend in ("egl", "osmesa"):
         env = dict(os.environ, MUJOCO_GL=backend)

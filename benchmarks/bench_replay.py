@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import mujoco
+from machine import Steal
 
 from vjsim.pipeline import optimize_task
 from vjsim.replay import replay_cell, replay_program
@@ -92,10 +93,11 @@ def main() -> None:
         robot = load_robot(task.robot)
         program = optimize_task(task, robot).program
         print(f"{name}: {len(program.points)} points ({program.admissible} admissible), robot {robot.name}{' (meshes)' if robot.description else ''}")
-        one, t1 = timed(program, robot, workers=1)
-        two, t2 = timed(program, robot, workers=2)
+        with Steal() as steal:
+            one, t1 = timed(program, robot, workers=1)
+            two, t2 = timed(program, robot, workers=2)
         print(f"  validated, 1 process:  {one.steps:,} samples in {t1:.1f} s -> {one.steps / t1:,.0f} samples/s, {sum(p.passed for p in one.points)} passed")
-        print(f"  validated, 2 processes: {t2:.1f} s ({t1 / t2:.2f}x)")
+        print(f"  validated, 2 processes: {t2:.1f} s ({t1 / t2:.2f}x){steal.note}")
         dense, t_dense = timed(program, robot, cell=build_cell(task, robot, visuals=False), workers=1)
         same = [[(f.check, f.motion, f.bodies) for f in p.failures] for p in dense.points] == [[(f.check, f.motion, f.bodies) for f in p.failures] for p in one.points]
         print(f"  samples a step apart (no lookahead): {dense.steps:,} samples in {t_dense:.1f} s; measuring by distance takes {one.steps / dense.steps:.2f}x the samples, "

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
+from machine import Steal  # noqa: E402
 from scaled import scaled_task  # noqa: E402
 
 from vjsim.pipeline import optimize_task  # noqa: E402
@@ -100,38 +101,41 @@ def main() -> None:
     costs, programs = {}, {}
     for side in SIDES:
         task = scaled_task(side)
-        start = time.perf_counter()
-        programs[side] = optimize_task(task, robot).program
-        optimised = time.perf_counter() - start
-        (point, sample), (dense_point, dense_sample) = per_point(programs[side], robot), per_point(programs[side], robot, dense=True)
+        with Steal() as steal:
+            start = time.perf_counter()
+            programs[side] = optimize_task(task, robot).program
+            optimised = time.perf_counter() - start
+            (point, sample), (dense_point, dense_sample) = per_point(programs[side], robot), per_point(programs[side], robot, dense=True)
         costs[side] = sample
         print(f"{side} x {side}: optimised in {optimised:.2f} s; replay {point * 1e3:.1f} ms/point, {sample * 1e6:.1f} us/sample; "
               f"samples a step apart (baseline) {dense_point * 1e3:.1f} ms/point ({dense_point / point:.1f}x), {dense_sample * 1e6:.1f} us/sample; "
-              f"MuJoCo floor {floor_cost(task, robot) * 1e6:.1f} us", flush=True)  # fmt: skip
+              f"MuJoCo floor {floor_cost(task, robot) * 1e6:.1f} us{steal.note}", flush=True)  # fmt: skip
     print(f"per-sample cost 50 x 50 / 10 x 10: {costs[50] / costs[10]:.2f} (goal <= 1.5); 100 x 100 / 10 x 10: {costs[100] / costs[10]:.2f}")
     paper = programs[25]
     times = {1: np.inf, 2: np.inf}
     for _ in range(2):  # 1 and 2 processes in turn, the best of two each: this machine's speed drifts within minutes
         for workers in times:
-            start = time.perf_counter()
-            replay = replay_program(paper, robot, workers=workers)
-            seconds = time.perf_counter() - start
+            with Steal() as steal:
+                start = time.perf_counter()
+                replay = replay_program(paper, robot, workers=workers)
+                seconds = time.perf_counter() - start
             times[workers] = min(times[workers], seconds)
-            print(f"25 x 25 replay, {workers} process{'es' if workers > 1 else ''}: {replay.steps:,} samples in {seconds:.1f} s ({replay.steps / seconds:,.0f} samples/s)", flush=True)
+            print(f"25 x 25 replay, {workers} process{'es' if workers > 1 else ''}: {replay.steps:,} samples in {seconds:.1f} s ({replay.steps / seconds:,.0f} samples/s){steal.note}", flush=True)
     print(f"2 processes: {times[1] / times[2]:.2f}x (goal >= 1.7)")
     program_files(programs[100])
     env = dict(os.environ, MUJOCO_GL="egl")
     subprocess.run([sys.executable, str(Path(__file__).parent / "bench_render.py"), "--child"], env=env, check=False)
     if args.large:
         task = scaled_task(100)
-        start = time.perf_counter()
-        program = optimize_task(task, robot).program
-        optimised = time.perf_counter() - start
-        start = time.perf_counter()
-        replay = replay_program(program, robot, step=step_of(task))
-        proven = time.perf_counter() - start
+        with Steal() as steal:
+            start = time.perf_counter()
+            program = optimize_task(task, robot).program
+            optimised = time.perf_counter() - start
+            start = time.perf_counter()
+            replay = replay_program(program, robot, step=step_of(task))
+            proven = time.perf_counter() - start
         print(f"100 x 100: optimised in {optimised:.1f} s (goal <= 5), proven at {step_of(task) * 1e3:.3f} mm in {proven:.1f} s (goal <= 60): {replay.steps:,} samples "
-              f"({replay.steps / proven:,.0f} samples/s), {sum(p.passed for p in replay.points):,} of {len(replay.points):,} passed")  # fmt: skip
+              f"({replay.steps / proven:,.0f} samples/s), {sum(p.passed for p in replay.points):,} of {len(replay.points):,} passed{steal.note}")  # fmt: skip
 
 
 if __name__ == "__main__":
