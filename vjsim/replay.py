@@ -281,6 +281,13 @@ class Replayer:
         cum = [0.0, *np.cumsum((travel / self.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
         moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
         by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
+        rows: dict[int, list[float]] = {}  # the rows that limits need, as lists (bisect and indexing on them cost a tenth of numpy's)
+
+        def row(slot: int) -> list[float]:
+            if slot not in rows:
+                rows[slot] = by_slot[slot].tolist()
+            return rows[slot]
+
         known = [k for k, s in enumerate(fractions) if s in measured]
         step = self.step * (1 + 1e-9)
 
@@ -290,8 +297,8 @@ class Replayer:
             if limits is not None:
                 j = bisect_right(cum, cum[i] + 2.0 * (1 + 1e-9)) - 1
                 for slot, gap in limits:
-                    row = by_slot[slot]
-                    j = min(j, int(np.searchsorted(row, row[i] + gap * (1 + 1e-9), side="right")) - 1)
+                    travelled = row(slot)
+                    j = min(j, bisect_right(travelled, travelled[i] + gap * (1 + 1e-9)) - 1)
             return max(i + 1, j, bisect_right(moved, moved[i] + step) - 1)
 
         def load(i: int, j: int, limits: list[tuple[int, float]] | None) -> float:
@@ -300,7 +307,8 @@ class Replayer:
                 return np.inf
             worst = (cum[j] - cum[i]) / 2.0
             for slot, gap in limits:
-                moves = by_slot[slot, j] - by_slot[slot, i]
+                travelled = row(slot)
+                moves = travelled[j] - travelled[i]
                 worst = max(worst, moves / gap if gap > 0 else (np.inf if moves > 0 else 0.0))
             return worst
 
