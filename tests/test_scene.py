@@ -291,3 +291,39 @@ def test_moving_pairs_are_every_pair_mujoco_measures():
                     seen.add((a, b))
         assert seen <= pairs, {(names[a], names[b]) for a, b in seen - pairs}
         assert len(seen) >= len(pairs) // 2  # (the poses reach most of them)
+
+
+def test_tubes_near_finds_every_tube_a_sphere_reaches_and_none_out_of_its_square():
+    """The tube pool's selection against the geometry it bounds: every standing tube that one of the
+    held tube's bounding spheres (grown by ``within``) reaches is selected, and no tube whose axis
+    lies farther than r_t + r + within from every sphere, in x or in y. On a box of 60 × 80 tubes,
+    the spheres in two places (the selection is summed in the window they span)."""
+    task = parse_task_text(TASK.replace("count = [3, 4]", "count = [60, 80]").replace("pitch = [60.0, 40.0]", "pitch = [16.0, 14.0]"), "big.toml")
+    cell = build_cell(task, load_robot(task.robot), visuals=False)
+    body, local, radius = cell._spheres
+    held = body == len(cell.chain)
+    rng = np.random.default_rng(11)
+    n, within, sc = 30, 0.004, task.scene
+    C = cell.T_base_box
+    pos = np.full((n, len(cell.chain) + 1, 3), [0.0, 0.0, 5.0])  # the arm far above the cell
+    rot = np.broadcast_to(np.eye(3), (n, len(cell.chain) + 1, 3, 3)).copy()
+    corner = np.repeat([[0.2, 0.3], [0.6, 0.8]], n // 2, axis=0)  # two places: the window spans the box between them
+    in_box = np.c_[corner + rng.uniform(-0.03, 0.03, (n, 2)), rng.uniform(-sc.tube_height - 0.03, 0.03, n)]
+    pos[:, -1] = in_box @ C[:3, :3].T + C[:3, 3]
+    angles = rng.uniform(-np.pi, np.pi, (n, 3))
+    from scipy.spatial.transform import Rotation
+
+    rot[:, -1] = Rotation.from_euler("xyz", angles).as_matrix()
+    near = cell.tubes_near(pos, rot, within).reshape(task.count)
+    centres = ((pos[:, -1, None] + np.einsum("nij,kj->nki", rot[:, -1], local[held])) - C[:3, 3]) @ C[:3, :3]  # (n, k, 3) in the box frame
+    reach = radius[held] + within
+    k, l = np.meshgrid(np.arange(task.count[0]), np.arange(task.count[1]), indexing="ij")
+    axis = np.stack([k * task.pitch[0], l * task.pitch[1]], axis=-1)  # (60, 80, 2)
+    d = centres[:, :, None, None, :2] - axis  # (n, k, 60, 80, 2)
+    across = np.maximum(np.hypot(d[..., 0], d[..., 1]) - sc.tube_radius, 0.0)
+    z = centres[..., 2][:, :, None, None]
+    along = np.maximum.reduce([z, -sc.tube_height - z, np.zeros_like(z)])
+    reached = (np.hypot(across, along) <= reach[None, :, None, None]).any(axis=(0, 1))
+    square = (np.abs(d) <= (sc.tube_radius + reach)[None, :, None, None, None]).all(axis=-1).any(axis=(0, 1))
+    assert reached.any() and not square.all()  # some reached, and most of the box out of reach
+    assert near[reached].all() and not near[~square].any()

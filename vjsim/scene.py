@@ -243,7 +243,9 @@ class CellModel:
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
         a sphere (centre p, radius r) at height distance Δz from that span comes within c = ``within``
-        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y.
+        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y. The
+        rectangles are summed in the window of the grid that holds them, so the cost does not grow
+        with the box.
         """
         body, local, radius = self._spheres
         keep = body < pos.shape[1]
@@ -263,13 +265,19 @@ class CellModel:
         lo = np.clip(np.ceil((xy - rho[:, None]) / pitch), 0, count).astype(int)
         hi = np.clip(np.floor((xy + rho[:, None]) / pitch) + 1, 0, count).astype(int)  # exclusive
         ok = np.all(hi > lo, axis=1)
-        lo, hi = lo[ok], hi[ok]
-        stamps = np.zeros(count + 1, dtype=np.int64)  # 2-D difference array of the rectangles
+        near = np.zeros(tuple(count), dtype=bool)
+        if not ok.any():
+            return near.ravel()
+        origin = lo[ok].min(axis=0)  # the rectangles' union lies in one window of the grid: stamp that alone
+        lo, hi = lo[ok] - origin, hi[ok] - origin
+        size = hi.max(axis=0)
+        stamps = np.zeros(size + 1, dtype=np.int64)  # 2-D difference array of the rectangles
         np.add.at(stamps, (lo[:, 0], lo[:, 1]), 1)
         np.add.at(stamps, (hi[:, 0], lo[:, 1]), -1)
         np.add.at(stamps, (lo[:, 0], hi[:, 1]), -1)
         np.add.at(stamps, (hi[:, 0], hi[:, 1]), 1)
-        return (stamps.cumsum(axis=0).cumsum(axis=1)[: count[0], : count[1]] > 0).ravel()
+        near[origin[0] : origin[0] + size[0], origin[1] : origin[1] + size[1]] = stamps.cumsum(axis=0).cumsum(axis=1)[: size[0], : size[1]] > 0
+        return near.ravel()
 
     def tube_name(self, index: int) -> str:
         """The report's name of the standing tube of grid point ``index``."""
