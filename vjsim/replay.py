@@ -481,9 +481,10 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
 def point_ranges(points: list[int], workers: int) -> list[list[int]]:
     """Contiguous ranges of ``points`` (admissible grid indices, in order) for ``workers``
     processes that take them in order as they free up: one range for one worker; else each range
-    a share of the points left (1 / (2 · workers), within :data:`MIN_CHUNK` (less in a program of
-    fewer points) and :data:`POINTS_PER_CHUNK`; the last takes what is left), so that the ranges shrink towards the end and the workers finish
-    close together however the points' cycles differ in length (OpenMP's *guided* schedule)."""
+    a share of the points left, 1 / (2 · workers), within :data:`MIN_CHUNK` (less in a program of
+    few points) and :data:`POINTS_PER_CHUNK`, the last taking what is left. The ranges shrink
+    towards the end, so the workers finish close together however the points' cycles differ in
+    length (OpenMP's *guided* schedule)."""
     if workers <= 1:
         return [list(points)] if points else []
     least = min(MIN_CHUNK, -(-len(points) // (2 * workers)))  # (a small program is still split)
