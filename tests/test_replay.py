@@ -73,7 +73,7 @@ def test_every_slot_keeps_its_distance_between_measured_samples(clean):
             if motion.motion == "grip":
                 replayer.hold(i)
             replayer.look(motion.kind)
-            record = replayer.measure(*replayer.sampled(motion))
+            record = replayer.measure(*replayer.sampled([motion])[0])
             t, k = record.trajectory, record.measured
             travel = replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding))
             cum = np.vstack([np.zeros(travel.shape[1]), np.cumsum(travel, axis=0)])
@@ -306,9 +306,8 @@ def test_readme_check_table_is_the_registry():
 class _EveryTube(Replayer):
     """Every standing tube in a slot for every motion: the collision model without the pool's selection."""
 
-    def sampled(self, t):
-        t, travel, near = super().sampled(t)
-        return t, travel, np.ones_like(near)
+    def sampled(self, motions):
+        return [(t, travel, np.ones_like(near)) for t, travel, near in super().sampled(motions)]
 
 
 @pytest.mark.parametrize("program", [lambda: _taught(TIGHT, "tight.toml"), lambda: _program(SHORT).program], ids=["fingers", "held tube"])
@@ -381,8 +380,24 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
     replayer = _replayer(CELL, lookahead=True)
     for motion in replayer.planner.plan_point(0, clean.points[0], KR6.home).motions:
         replayer.look(motion.kind)
-        t, travel, _ = replayer.sampled(motion)
+        t, travel, _ = replayer.sampled([motion])[0]
         assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.sampling * (1 + 1e-9)), motion.motion
+
+
+def test_motions_sampled_together_are_sampled_as_alone(clean):
+    """Two points' cycles (with and without the tube held, of every kind) posed and bounded in one
+    call each: every motion's samples, travel and tube pool are exactly those it has alone."""
+    replayer = _replayer(CELL, lookahead=True)
+    q, motions = KR6.home, []
+    for i, point in enumerate(clean.points[:2]):
+        motions += replayer.planner.plan_point(i, point, q).motions
+        q = motions[-1].q[-1]
+    assert {m.holding for m in motions} == {False, True} and {m.kind for m in motions} == {"PTP", "LIN", "GRIPPER"}
+    together = replayer.sampled(motions)
+    assert any(near.any() for _, _, near in together)
+    for motion, (t, travel, near) in zip(motions, together):
+        alone, travel_alone, near_alone = replayer.sampled([motion])[0]
+        assert np.array_equal(t.q, alone.q) and np.array_equal(travel, travel_alone) and np.array_equal(near, near_alone), motion.motion
 
 
 def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
@@ -399,7 +414,7 @@ def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
         return dataclasses.replace(t, q=q, resample=jumping)
 
     replayer.look("PTP")
-    t, travel, _ = replayer.sampled(jumping(approach.s))
+    t, travel, _ = replayer.sampled([jumping(approach.s)])[0]
     assert len(t.q) > len(approach.q) and travel.shape == (len(t.q) - 1, len(replayer.sampling))
     assert np.allclose(travel, replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)))
     assert (travel > replayer.sampling).any(axis=1).sum() == 1  # the jump, and only the jump, left as it is
@@ -421,7 +436,7 @@ def test_a_pair_the_proof_does_not_follow_stops_the_replay():
         a, b = replayer.pairs[pair] + 1
         replayer.slot_of[a][b] = replayer.slot_of[b][a] = UNPAIRED
     with pytest.raises(RuntimeError, match=r"MuJoCo measured (\S+) against (\S+), a pair CellModel.moving_pairs leaves out") as error:
-        replayer.measure(*replayer.sampled(motion))
+        replayer.measure(*replayer.sampled([motion])[0])
     geoms = [mujoco.mj_name2id(replayer.model, mujoco.mjtObj.mjOBJ_GEOM, name) for name in re.search(r"measured (\S+) against (\S+),", str(error.value)).groups()]
     movers = tuple(sorted(int(replayer.cell.geom_mover[g]) for g in geoms))
     assert movers in {tuple(replayer.pairs[pair]) for pair in reported}, (str(error.value), movers)

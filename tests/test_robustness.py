@@ -268,7 +268,12 @@ def test_a_signal_stops_a_replay_on_worker_processes(tmp_path, program_file, sig
         [sys.executable, "-m", "vjsim", "validate", str(tmp_path / "program.json"), "--report", str(out / "report.json"), "--junit", str(out / "junit.xml")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(5.0)  # past the imports, into the replay
+    children = Path(f"/proc/{process.pid}/task/{process.pid}/children")
+    deadline = time.time() + 60
+    while time.time() < deadline and process.poll() is None and not children.read_text().split():
+        time.sleep(0.05)
+    assert process.poll() is None and children.read_text().split(), "the replay's workers never started"
+    time.sleep(0.5)  # (into the ranges of points: ~4 s of replay on 2 processes)
     process.send_signal(sig)
     _, err = process.communicate(timeout=30)
     assert process.returncode == code, err

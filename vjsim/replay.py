@@ -35,6 +35,7 @@ import signal
 import sys
 from bisect import bisect_right
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -61,6 +62,7 @@ from .task import Task
 from .workers import in_processes
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
+POINTS_TOGETHER = 4  # admissible points whose cycles are planned, then posed and bounded in one numpy call per set of motions
 POINTS_PER_CHUNK = 200  # at most this many admissible points a range of points (~6 s at 100 x 100), taken as workers free up
 MIN_CHUNK = 10  # at least this many: a range starts by planning the previous point's cycle again (~3 ms)
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
@@ -93,6 +95,19 @@ class Replay:
         return all(p.passed for p in self.points)
 
 
+class Look(NamedTuple):
+    """A replayer's margins and strides for one kind of motion (:meth:`Replayer._look`): MuJoCo's
+    margin of each collider ``(G,)`` [m]; per slot ``(S,)`` [m] its margin, stride and sampling;
+    the margins and strides again as lists (read per sample)."""
+
+    geoms: np.ndarray
+    slot_margin: np.ndarray
+    slot_stride: np.ndarray
+    sampling: np.ndarray
+    margins: list[float]
+    strides: list[float]
+
+
 @dataclass
 class Sample:
     """What MuJoCo measured at one sample: the TCP ``(3,)`` [m] and ``(9,)``, the pairs closer than
@@ -122,26 +137,32 @@ class Replayer:
         self.planner = CyclePlanner(cell.task, robot, geometry, min(strides["LIN"], strides["GRIPPER"]), cell.reach, ptp_step=strides["PTP"], sample_time=JOINT_SAMPLE)
 
     def look(self, kind: str) -> None:
-        """MuJoCo's margins for motions of ``kind`` from now on (:meth:`_margins` for the moving bodies'
+        """MuJoCo's margins for motions of ``kind`` from now on, and with them the slots' margins,
+        strides and sampling (:meth:`_look`)."""
+        self.kind = kind
+        look = self._look(kind)
+        self.slot_margin, self.slot_stride, self.sampling, self.margins, self.strides = look.slot_margin, look.slot_stride, look.sampling, look.margins, look.strides
+        self.model.geom_margin[self.colliders] = look.geoms
+        self.stride = self.slot_stride[: len(self.cell.chain) + 1]
+
+    def _look(self, kind: str) -> Look:
+        """For motions of ``kind``: MuJoCo's margins (:meth:`_margins` for the moving bodies'
         colliders, the clearance for the rest: a pair's margin is the larger of its two), and with
         them each slot's margin (``slot_margin`` ``(S,)`` [m]: what the slot's pairs are known to
-        keep when MuJoCo reports none), stride (``slot_stride`` [m], its margin less the reserve;
-        the bodies' alone, ``stride`` ``(K,)``) and the longest travel of the slot between two
-        samples of a trajectory (``sampling`` [m]: a body's stride, so that no tube out of the pool
-        comes within the margin; a pair's two strides, what its margin at both ends allows). The
-        slots: each moving body (:attr:`~vjsim.scene.CellModel.corners`' order) against what stands
-        still, then each pair of moving bodies (``pairs``). Worked out once per kind and cell."""
-        self.kind = kind
+        keep when MuJoCo reports none), stride (``slot_stride`` [m], its margin less the reserve)
+        and the longest travel of the slot between two samples of a trajectory (``sampling`` [m]:
+        a body's stride, so that no tube out of the pool comes within the margin; a pair's two
+        strides, what its margin at both ends allows). The slots: each moving body
+        (:attr:`~vjsim.scene.CellModel.corners`' order) against what stands still, then each pair
+        of moving bodies (``pairs``). Worked out once per kind and cell."""
         if kind not in self._looks:
             margin = self._margins(kind)
             geoms = np.where(self.mover[self.colliders] >= 0, margin[self.mover[self.colliders]], self.clearance)
             slot_margin = np.concatenate([margin, np.maximum(margin[self.pairs[:, 0]], margin[self.pairs[:, 1]])])
             slot_stride = slot_margin - self.reserve
             sampling = np.concatenate([slot_stride[: len(margin)], 2 * slot_stride[len(margin) :]])  # a pair's two bodies within their strides
-            self._looks[kind] = (geoms, slot_margin, slot_stride, sampling, slot_margin.tolist(), slot_stride.tolist())  # (the lists: read per sample)
-        geoms, self.slot_margin, self.slot_stride, self.sampling, self.margins, self.strides = self._looks[kind]
-        self.model.geom_margin[self.colliders] = geoms
-        self.stride = self.slot_stride[: len(self.cell.chain) + 1]
+            self._looks[kind] = Look(geoms, slot_margin, slot_stride, sampling, slot_margin.tolist(), slot_stride.tolist())
+        return self._looks[kind]
 
     def _margins(self, kind: str) -> np.ndarray:
         """Each moving body's MuJoCo margin [m] ``(K,)`` in motions of ``kind``: the clearance plus its
@@ -168,7 +189,7 @@ class Replayer:
         self.slot_of, self.mover_of = slot.tolist(), (self.mover + 1).tolist()  # (plain Python: read per contact)
         self.every = cell.margin <= cell.clearance  # no lookahead: every sample measured, a step apart
         self.tool_pairs = np.flatnonzero(cell.tool[self.pairs].all(axis=1))  # (the fingers)
-        self._looks: dict[str, tuple] = {}
+        self._looks: dict[str, Look] = {}
         self.look(self.kind)
         self.carried = {int(g) for g in cell.carried_geoms}
         self.slices = cell.qpos_slices
@@ -177,26 +198,60 @@ class Replayer:
         self.data.mocap_pos[cell.slot_mocap] = cell.slot_park
         self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
-    def sampled(self, t: Trajectory) -> tuple[Trajectory, np.ndarray, np.ndarray]:
-        """``t`` resampled (:meth:`_resampled`), each slot's travel per step ``(n − 1, S)`` [m]
-        (:meth:`travel`), and the grid points ``(P,)`` whose standing tube it comes within the
-        margin of, anywhere between its samples (:meth:`vjsim.scene.CellModel.tubes_near` at each
-        body's margin plus its stride)."""
-        t, poses, travel = self._resampled(t)
-        return t, travel, self.cell.tubes_near(*poses, within=self.slot_margin[: len(self.stride)] + self.stride)
+    def sampled(self, motions: list[Trajectory]) -> list[tuple[Trajectory, np.ndarray, np.ndarray]]:
+        """Each of ``motions`` resampled (:meth:`_resampled`, by its kind's sampling), each slot's
+        travel per step ``(n − 1, S)`` [m] (:meth:`travel`), and the grid points ``(P,)`` whose
+        standing tube it comes within the margin of, anywhere between its samples
+        (:meth:`vjsim.scene.CellModel.tubes_near` at each body's margin plus its stride).
 
-    def _resampled(self, t: Trajectory, parts: np.ndarray | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
+        The motions with the tube held and those without are first posed and bounded together,
+        each set in one call (on a point's short motions the calls' overhead is most of the
+        cost; every sample's poses and every step's travel come out as they would alone); a
+        motion whose first sampling is too coarse is then refined alone."""
+        out: list[tuple[Trajectory, np.ndarray, np.ndarray]] = [None] * len(motions)  # type: ignore[list-item]
+        bodies = len(self.cell.chain) + 1
+        for holding in (False, True):
+            group = [k for k, t in enumerate(motions) if t.holding == holding]
+            if not group:
+                continue
+            ts = [motions[k] for k in group]
+            starts = np.cumsum([0] + [len(t.q) for t in ts])
+            pos, rot = self.cell.motion_poses(*(np.concatenate([getattr(t, name) for t in ts]) for name in ("q", "opening", "T_tcp")), holding)
+            travel = self.travel(pos, rot)
+            within = np.concatenate([np.broadcast_to(self._within(t.kind), (len(t.q), bodies)) for t in ts])
+            nears = self.cell.tubes_near(pos, rot, within, starts=starts)
+            for k, t, a, b, near in zip(group, ts, starts[:-1], starts[1:], nears):
+                resampled, poses, steps = self._resampled(t, posed=((pos[a:b], rot[a:b]), travel[a : b - 1]))
+                if resampled is not t:  # refined: its own tubes
+                    near = self.cell.tubes_near(*poses, within=self._within(t.kind))
+                out[k] = resampled, steps, near
+        return out
+
+    def _within(self, kind: str) -> np.ndarray:
+        """How near a standing tube must come to each moving body [m] ``(K,)`` in a motion of
+        ``kind`` to be taken into the pool: the body's margin plus its stride, the farthest the
+        body travels between two samples."""
+        look = self._look(kind)
+        bodies = len(self.cell.chain) + 1
+        return look.slot_margin[:bodies] + look.slot_stride[:bodies]
+
+    def _resampled(self, t: Trajectory, parts: np.ndarray | None = None, posed: tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
         """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
-        slot travels more than its ``sampling`` in a step, nor does a step last longer than :data:`JOINT_SAMPLE`; its
-        :meth:`~vjsim.scene.CellModel.motion_poses` and :meth:`travel`."""
+        slot travels more than its kind's ``sampling`` in a step, nor does a step last longer than
+        :data:`JOINT_SAMPLE`; its :meth:`~vjsim.scene.CellModel.motion_poses` and :meth:`travel`
+        (``posed``: both, already worked out for ``t`` as given)."""
         if parts is not None:
             t = t.refined(parts)
+        sampling = self._look(t.kind).sampling
         for attempt in range(MAX_REFINE + 1):
-            poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
-            travel = self.travel(*poses)
+            if attempt == 0 and posed is not None:
+                poses, travel = posed
+            else:
+                poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
+                travel = self.travel(*poses)
             if attempt == MAX_REFINE:  # a jump that no refinement closes (the IK flipping the wrist): measured as it is, and joint_jump fails it
                 break
-            parts = np.maximum(np.ceil((travel / self.sampling).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
+            parts = np.maximum(np.ceil((travel / sampling).max(axis=1, initial=0.0) * (1 - 1e-9)), np.ceil(t.dt / JOINT_SAMPLE * (1 - 1e-9))).astype(int)
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
@@ -380,11 +435,12 @@ class Replayer:
         slot = self.slot_of_geom.get(geom)
         return self.cell.body_name(geom) if slot is None else self.cell.tube_name(self.slot_tube[slot])
 
-    def check(self, trajectory: Trajectory, report: PointReport) -> np.ndarray:
-        """Measure a trajectory (:meth:`measure`), run every motion check and record its summary (the
-        samples measured in MuJoCo and the longest travel between two); returns its last joint values."""
+    def check(self, trajectory: Trajectory, report: PointReport, sampled: tuple[Trajectory, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Measure a trajectory (:meth:`measure`; ``sampled``: its :meth:`sampled`, where the caller
+        has it), run every motion check and record its summary (the samples measured in MuJoCo and
+        the longest travel between two); returns its last joint values."""
         self.look(trajectory.kind)
-        record = self.measure(*self.sampled(trajectory))
+        record = self.measure(*(sampled or self.sampled([trajectory])[0]))
         t = record.trajectory
         known = len(report.failures)
         for entry in motion_checks():
@@ -404,15 +460,26 @@ class Replayer:
         """Grip the tube of a grid point: it no longer stands (the carried tube takes its place)."""
         self.standing[point_index] = False
 
-    def run_point(self, index: int, point: ProgramPoint, q_prev: np.ndarray, report: PointReport) -> np.ndarray:
-        cycle = self.planner.plan_point(index, point, q_prev)
-        for entry in point_checks():
-            entry.run(point, cycle, report)
-        q = q_prev
-        for motion in cycle.motions:
-            if motion.motion == "grip":
-                self.hold(index)
-            q = self.check(motion, report)
+    def run_points(self, indices: list[int], points: list[ProgramPoint], q: np.ndarray, reports: list[PointReport]) -> np.ndarray:
+        """Replay the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
+        first from joint values ``q`` ``(6,)`` [rad], each into its report of ``reports``; returns
+        the joint values where the last cycle ends. The cycles of :data:`POINTS_TOGETHER` points at
+        a time are planned (each from where the one before ends, which MuJoCo does not change)
+        and then sampled together (:meth:`sampled`)."""
+        for first in range(0, len(indices), POINTS_TOGETHER):
+            batch = indices[first : first + POINTS_TOGETHER]
+            cycles = []
+            for i in batch:
+                cycles.append(self.planner.plan_point(i, points[i], q))
+                q = cycles[-1].motions[-1].q[-1]
+            sampled = iter(self.sampled([motion for cycle in cycles for motion in cycle.motions]))
+            for i, cycle, report in zip(batch, cycles, reports[first:]):
+                for entry in point_checks():
+                    entry.run(points[i], cycle, report)
+                for motion in cycle.motions:
+                    if motion.motion == "grip":
+                        self.hold(i)
+                    self.check(motion, report, next(sampled))
         return q
 
 
@@ -523,10 +590,8 @@ def _replay_points(chunk: list[int], program: Program | None = None, replayer: R
     q = replayer.robot.home.copy()
     if earlier:  # where the previous point's cycle ends
         q = replayer.planner.plan_point(earlier[-1], program.points[earlier[-1]], q).motions[-1].q[-1]
-    reports = []
-    for i in chunk:
-        reports.append(PointReport(program.points[i].index))
-        q = replayer.run_point(i, program.points[i], q, reports[-1])
+    reports = [PointReport(program.points[i].index) for i in chunk]
+    q = replayer.run_points(chunk, program.points, q, reports)
     if chunk[-1] == max(i for i, p in enumerate(program.points) if p.admissible):
         replayer.check(replayer.planner.retreat(q, reports[-1].cycle_time), reports[-1])
     return reports

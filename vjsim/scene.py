@@ -235,11 +235,13 @@ class CellModel:
         radius = np.concatenate([link.spheres[:, 3] for link in self.chain] + [tube_radius])
         return np.concatenate(body), local, radius
 
-    def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray) -> np.ndarray:
-        """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] (or per body
-        ``(K,)``, :attr:`corners`' order) of a collider of the moving bodies at some sample of
-        :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
+    def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
+        """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] (per body
+        ``(K,)``, :attr:`corners`' order, or per sample and body ``(n, K)``) of a collider of the
+        moving bodies at some sample of :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
         collider is taken as its bounding sphere, and each tube's neighbourhood as a rectangle.
+        With ``starts`` ``(M + 1,)``, the offsets of M motions' samples in ``pos``: those of each
+        motion ``(M, P)``.
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
         a sphere (centre p, radius r) at height distance Δz from that span comes within c = ``within``
@@ -249,15 +251,14 @@ class CellModel:
         """
         body, local, radius = self._spheres
         keep = body < pos.shape[1]
-        within = np.broadcast_to(np.asarray(within, dtype=float), (len(self.chain) + 1,))
+        within = np.broadcast_to(np.asarray(within, dtype=float), (len(pos), len(self.chain) + 1))
         body, local = body[keep], local[keep]
-        radius = radius[keep] + within[body] * (1 + 1e-6) + 1e-9
+        radius = radius[keep] + within[:, body] * (1 + 1e-6) + 1e-9  # (n, K)
         centres = pos[:, body] + np.einsum("nkij,kj->nki", rot[:, body], local)
         task, sc = self.task, self.task.scene
         C = self.T_base_box
         p = (centres - C[:3, 3]) @ C[:3, :3]  # (n, K, 3) in the box frame
         dz = np.maximum.reduce([p[..., 2], -sc.tube_height - p[..., 2], np.zeros(p.shape[:2])])
-        radius = np.broadcast_to(radius, dz.shape)
         close = dz < radius
         rho = sc.tube_radius + np.sqrt(radius[close] ** 2 - dz[close] ** 2)
         xy = p[close][:, :2]
@@ -265,19 +266,10 @@ class CellModel:
         lo = np.clip(np.ceil((xy - rho[:, None]) / pitch), 0, count).astype(int)
         hi = np.clip(np.floor((xy + rho[:, None]) / pitch) + 1, 0, count).astype(int)  # exclusive
         ok = np.all(hi > lo, axis=1)
-        near = np.zeros(tuple(count), dtype=bool)
-        if not ok.any():
-            return near.ravel()
-        origin = lo[ok].min(axis=0)  # the rectangles' union lies in one window of the grid: stamp that alone
-        lo, hi = lo[ok] - origin, hi[ok] - origin
-        size = hi.max(axis=0)
-        stamps = np.zeros(size + 1, dtype=np.int64)  # 2-D difference array of the rectangles
-        np.add.at(stamps, (lo[:, 0], lo[:, 1]), 1)
-        np.add.at(stamps, (hi[:, 0], lo[:, 1]), -1)
-        np.add.at(stamps, (lo[:, 0], hi[:, 1]), -1)
-        np.add.at(stamps, (hi[:, 0], hi[:, 1]), 1)
-        near[origin[0] : origin[0] + size[0], origin[1] : origin[1] + size[1]] = stamps.cumsum(axis=0).cumsum(axis=1)[: size[0], : size[1]] > 0
-        return near.ravel()
+        bounds = np.array([0, len(pos)]) if starts is None else np.asarray(starts)
+        motion = np.searchsorted(bounds, np.nonzero(close)[0][ok], side="right") - 1  # the motion of each rectangle's sample
+        near = _stamped(count, lo[ok], hi[ok], motion, len(bounds) - 1)
+        return near[0] if starts is None else near
 
     def tube_name(self, index: int) -> str:
         """The report's name of the standing tube of grid point ``index``."""
@@ -381,6 +373,26 @@ class CellModel:
         """Centres ``(..., 3)`` and quaternions (w, x, y, z) ``(..., 4)`` of the held tube (its frame
         is the TCP's) for TCP poses ``(..., 4, 4)``."""
         return self.tube_centres(T_base_tcp), _quat(T_base_tcp[..., :3, :3])
+
+
+def _stamped(count: np.ndarray, lo: np.ndarray, hi: np.ndarray, motion: np.ndarray, motions: int) -> np.ndarray:
+    """The grid points ``(M, P)`` bool of a grid of ``count`` ``(2,)`` points that lie in one of
+    each motion's rectangles, from ``lo`` to ``hi`` (exclusive) ``(R, 2)``, rectangle r of motion
+    ``motion[r]`` of M ``motions``: 2-D difference arrays summed in the window of the grid that
+    the rectangles span alone."""
+    near = np.zeros((motions, *count), dtype=bool)
+    if not len(lo):
+        return near.reshape(motions, -1)
+    origin = lo.min(axis=0)
+    lo, hi = lo - origin, hi - origin
+    size = hi.max(axis=0)
+    stamps = np.zeros((motions, *(size + 1)), dtype=np.int64)
+    np.add.at(stamps, (motion, lo[:, 0], lo[:, 1]), 1)
+    np.add.at(stamps, (motion, hi[:, 0], lo[:, 1]), -1)
+    np.add.at(stamps, (motion, lo[:, 0], hi[:, 1]), -1)
+    np.add.at(stamps, (motion, hi[:, 0], hi[:, 1]), 1)
+    near[:, origin[0] : origin[0] + size[0], origin[1] : origin[1] + size[1]] = stamps.cumsum(axis=1).cumsum(axis=2)[:, : size[0], : size[1]] > 0
+    return near.reshape(motions, -1)
 
 
 def _matrix(quat: np.ndarray) -> np.ndarray:
