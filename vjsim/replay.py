@@ -69,6 +69,10 @@ POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not
 JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
 UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
+# a step too long for its distances is split into this many times the parts they ask for: the new samples,
+# nearer where a body comes close, would ask again, and each round plans and poses the whole motion anew
+# (the walk measures only the samples it needs)
+SPLIT_AHEAD = 2
 # [m] by motion kind, how much farther than the clearance MuJoCo's margin sees for the bodies that go
 # down among the tubes (the gripper and the held tube, :attr:`~vjsim.scene.CellModel.tool`): their stride,
 # what they travel between two samples of a trajectory, is the step plus this. Far in free space (PTP); short among the tubes
@@ -297,9 +301,9 @@ class Replayer:
             chosen, parts = self._walk(t, travel, measured)
             if parts.max(initial=1) <= 1 or attempt == MAX_REFINE:
                 break
-            if attempt == MAX_REFINE - 1:  # the last refinement: to the step, as if no distance were known
-                parts = np.where(parts > 1, np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int), 1)
-            t, _, travel = self._resampled(t, np.maximum(parts, 1))
+            last = attempt == MAX_REFINE - 1  # the last refinement: to the step, as if no distance were known
+            split = np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int) if last else SPLIT_AHEAD * parts
+            t, _, travel = self._resampled(t, np.where(parts > 1, np.maximum(split, 1), 1))
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
         for i, sample in zip(chosen, samples):
