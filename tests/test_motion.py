@@ -99,6 +99,23 @@ def test_ptp_axes_finish_together_within_every_limit_at_the_override(clean):
     assert ptp.duration == pytest.approx(out.duration, rel=1e-6)
 
 
+def test_points_planned_together_are_planned_as_one_by_one(clean):
+    """The cycles of several points planned in one call (their lifts and descents in one IK call)
+    are exactly those planned one point after the other, each from where the one before ends."""
+    task = clean.task
+    planner = CyclePlanner(task, KR6, LiftGeometry.from_task(task), 1e-3, build_cell(task, KR6, visuals=False).reach)
+    indices = [i for i, point in enumerate(clean.points) if point.admissible]
+    together = planner.plan_points(indices, [clean.points[i] for i in indices], KR6.home)
+    q = KR6.home
+    for i, cycle in zip(indices, together):
+        alone = planner.plan_point(i, clean.points[i], q)
+        assert [m.motion for m in cycle.motions] == [m.motion for m in alone.motions] == ["approach", "descend", "grip", "lift", "place", "release"]
+        for a, b in zip(cycle.motions, alone.motions):
+            assert all(np.array_equal(getattr(a, name), getattr(b, name)) for name in ("q", "T_tcp", "dt", "s", "opening")) and a.start == b.start, (i, a.motion)
+        assert np.array_equal(cycle.samples, alone.samples)
+        q = alone.motions[-1].q[-1]
+
+
 def test_lin_keeps_the_programmed_cartesian_and_orientation_speeds(clean):
     task = clean.task
     m = task.motion

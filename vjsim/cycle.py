@@ -143,30 +143,15 @@ class CyclePlanner:
         of its height plus its α turn at joint 6's reach, and at the optimiser's samples. Its lift
         fraction λ follows the LIN profile (the descent's is 1 − λ); ``timing``: that profile and
         its :meth:`sample_fractions`, where the caller has them already."""
-        a0, a1 = point.alpha
-        profile, exact = timing or self.lift_timing(point)
+        return self._solved([_Lin(self, index, point, timing or self.lift_timing(point), reverse)])[0]
 
-        def at(s: np.ndarray) -> Trajectory:
-            sigma = profile.at(s * profile.duration)[0]
-            lam = 1.0 - sigma if reverse else sigma
-            lam[s == 1.0] = 0.0 if reverse else 1.0  # the ends exactly where the program's samples are
-            lam[s == 0.0] = 1.0 if reverse else 0.0
-            alpha = a0 + lam * (a1 - a0)
-            T_tcp = self.geometry.tcp_poses(np.array(index), alpha, lam)
-            q, v = self.robot.ik_virtual(T_tcp @ self.geometry.T_tcp_flange, point.config)
-            q = unwrap(np.concatenate([point.q[:1], q]), axis=0)[1:]  # continue from the program's branch
-            dt = np.diff(s) * profile.duration
-            if reverse:
-                return Trajectory("descend", "LIN", q, T_tcp, dt, False, np.full(len(s), self.stroke), point.config, v, s=s, resample=at, duration=profile.duration)
-            return Trajectory("lift", "LIN", q, T_tcp, dt, True, np.zeros(len(s)), point.config, v, seat=lam * self.task.lift_height, s=s, resample=at,
-                              duration=profile.duration)  # fmt: skip
-
-        n = max(int(np.ceil((self.task.lift_height + abs(a1 - a0) * self.reach[-1]) / self.step)), 1)
-        s = self._even(profile, n)
-        if not reverse:  # the optimiser's samples, exactly (even samples that nearly coincide give way)
-            near = np.abs(s[:, None] - exact[None, :]).min(axis=1) < 1e-9
-            s = np.union1d(s[~near], exact)
-        return at(s)
+    def _solved(self, lins: list[_Lin]) -> list[Trajectory]:
+        """The LIN motions ``lins`` at their first sampling, their joint values solved in one call of the IK."""
+        firsts = [lin.first() for lin in lins]
+        poses = [lin.poses(s) for lin, s in zip(lins, firsts)]
+        q, v = self.robot.ik_virtual(np.concatenate([T for _, T in poses]) @ self.geometry.T_tcp_flange, np.concatenate([np.full(len(s), lin.point.config) for lin, s in zip(lins, firsts)]))
+        cuts = np.cumsum([0] + [len(s) for s in firsts])
+        return [lin.trajectory(s, lam, T, q[a:b], v[a:b]) for lin, s, (lam, T), a, b in zip(lins, firsts, poses, cuts[:-1], cuts[1:])]
 
     def lift_timing(self, point: ProgramPoint) -> tuple[Profile, np.ndarray]:
         """A point's LIN profile and the fractions of its duration at the optimiser's samples."""
@@ -184,9 +169,22 @@ class CyclePlanner:
 
     def plan_point(self, index: int, point: ProgramPoint, q_prev: np.ndarray) -> PointCycle:
         """Approach, descend, grip, lift and (when the task has a drop-off) place and release of one admissible point."""
-        timing = self.lift_timing(point)
-        lift = self.lift_path(index, point, timing=timing)
-        descend = self.lift_path(index, point, reverse=True, timing=timing)
+        return self.plan_points([index], [point], q_prev)[0]
+
+    def plan_points(self, indices: list[int], points: list[ProgramPoint], q_prev: np.ndarray) -> list[PointCycle]:
+        """:meth:`plan_point` of the admissible grid points ``indices`` with ``points`` in turn, each
+        from where the one before ends, the first from ``q_prev``; the lifts and descents of all
+        solved in one call of the IK (whose cost on a few poses is mostly the call's)."""
+        timings = [self.lift_timing(point) for point in points]
+        paths = self._solved([_Lin(self, index, point, timing, reverse) for index, point, timing in zip(indices, points, timings) for reverse in (False, True)])
+        cycles = []
+        for point, timing, lift, descend in zip(points, timings, paths[0::2], paths[1::2]):
+            cycles.append(self._cycle(point, timing, lift, descend, q_prev))
+            q_prev = cycles[-1].motions[-1].q[-1]
+        return cycles
+
+    def _cycle(self, point: ProgramPoint, timing: tuple[Profile, np.ndarray], lift: Trajectory, descend: Trajectory, q_prev: np.ndarray) -> PointCycle:
+        """A point's cycle around its lift and descent (:meth:`plan_point`)."""
         grip = self.fingers("grip", lift.q[0], lift.T_tcp[0], self.stroke, 0.0, seat=0.0)
         motions = [self.ptp("approach", q_prev, point.q[-1], holding=False, opening=self.stroke), descend, grip, lift]
         cycle = PointCycle(motions, lift, np.searchsorted(lift.s, timing[1]))
@@ -216,6 +214,50 @@ class CyclePlanner:
     def retreat(self, q_from: np.ndarray, start: float) -> Trajectory:
         """The PTP home after the last point, fingers open, ``start`` [s] into that point's cycle."""
         return replace(self.ptp("retreat", q_from, self.robot.home, holding=False, opening=self.stroke), start=start)
+
+
+class _Lin:
+    """A point's LIN lift (or, ``reverse``, its descent) as a function of the fractions s of its
+    duration (:meth:`CyclePlanner.lift_path`): its TCP poses, then from their IK its trajectory."""
+
+    def __init__(self, planner: CyclePlanner, index: int, point: ProgramPoint, timing: tuple[Profile, np.ndarray], reverse: bool):
+        self.planner, self.index, self.point, self.reverse = planner, index, point, reverse
+        self.profile, self.exact = timing
+
+    def first(self) -> np.ndarray:
+        """The first sampling ``(n,)``: even by ``step`` of the height plus the α turn at joint 6's
+        reach, and (the lift) the optimiser's samples exactly (even samples that nearly coincide give way)."""
+        planner, (a0, a1) = self.planner, self.point.alpha
+        n = max(int(np.ceil((planner.task.lift_height + abs(a1 - a0) * planner.reach[-1]) / planner.step)), 1)
+        s = planner._even(self.profile, n)
+        if not self.reverse:
+            near = np.abs(s[:, None] - self.exact[None, :]).min(axis=1) < 1e-9
+            s = np.union1d(s[~near], self.exact)
+        return s
+
+    def poses(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lift fractions λ ``(n,)`` at ``s`` (the LIN profile's; the descent's 1 − λ) and the TCP poses ``(n, 4, 4)``."""
+        sigma = self.profile.at(s * self.profile.duration)[0]
+        lam = 1.0 - sigma if self.reverse else sigma
+        lam[s == 1.0] = 0.0 if self.reverse else 1.0  # the ends exactly where the program's samples are
+        lam[s == 0.0] = 1.0 if self.reverse else 0.0
+        a0, a1 = self.point.alpha
+        return lam, self.planner.geometry.tcp_poses(np.array(self.index), a0 + lam * (a1 - a0), lam)
+
+    def trajectory(self, s: np.ndarray, lam: np.ndarray, T_tcp: np.ndarray, q: np.ndarray, v: np.ndarray) -> Trajectory:
+        """The motion at ``s`` from its :meth:`poses` and their IK, joint values ``q`` ``(n, 6)`` [rad] and virtual joint ``v`` ``(n,)`` [m]."""
+        planner, point, duration = self.planner, self.point, self.profile.duration
+        q = unwrap(np.concatenate([point.q[:1], q]), axis=0)[1:]  # continue from the program's branch
+        dt = np.diff(s) * duration
+        if self.reverse:
+            return Trajectory("descend", "LIN", q, T_tcp, dt, False, np.full(len(s), planner.stroke), point.config, v, s=s, resample=self.at, duration=duration)
+        return Trajectory("lift", "LIN", q, T_tcp, dt, True, np.zeros(len(s)), point.config, v, seat=lam * planner.task.lift_height, s=s, resample=self.at, duration=duration)
+
+    def at(self, s: np.ndarray) -> Trajectory:
+        """The motion sampled at ``s`` ``(n,)``."""
+        lam, T_tcp = self.poses(s)
+        q, v = self.planner.robot.ik_virtual(T_tcp @ self.planner.geometry.T_tcp_flange, self.point.config)
+        return self.trajectory(s, lam, T_tcp, q, v)
 
 
 def ptp_limits(task: Task, robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

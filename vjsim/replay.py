@@ -468,14 +468,12 @@ class Replayer:
         """Replay the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
         first from joint values ``q`` ``(6,)`` [rad], each into its report of ``reports``; returns
         the joint values where the last cycle ends. The cycles of :data:`POINTS_TOGETHER` points at
-        a time are planned (each from where the one before ends, which MuJoCo does not change)
-        and then sampled together (:meth:`sampled`)."""
+        a time are planned together (:meth:`~vjsim.cycle.CyclePlanner.plan_points`: each from where
+        the one before ends, which MuJoCo does not change), then sampled together (:meth:`sampled`)."""
         for first in range(0, len(indices), POINTS_TOGETHER):
             batch = indices[first : first + POINTS_TOGETHER]
-            cycles = []
-            for i in batch:
-                cycles.append(self.planner.plan_point(i, points[i], q))
-                q = cycles[-1].motions[-1].q[-1]
+            cycles = self.planner.plan_points(batch, [points[i] for i in batch], q)
+            q = cycles[-1].motions[-1].q[-1]
             sampled = iter(self.sampled([motion for cycle in cycles for motion in cycle.motions]))
             for i, cycle, report in zip(batch, cycles, reports[first:]):
                 for entry in point_checks():
