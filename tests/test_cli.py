@@ -206,6 +206,7 @@ def test_export_shows_its_planning_on_a_terminal_and_not_in_a_log(tmp_path, smal
     code, shown = _on_a_terminal(["export", str(path), "--out", str(tmp_path / "terminal")])
     assert code == 0, shown
     bars = [line for line in shown.replace("\r", "\n").splitlines() if line.startswith("plan:")]
-    assert bars and f"0/{len(small_program.points)} " in bars[0] and "point" in bars[0]  # (16 points plan in 0.05 s: the bar leaves before it moves)
+    admissible = sum(point.admissible for point in small_program.points)
+    assert bars and f"0/{admissible} " in bars[0] and "point" in bars[0]  # (its admissible points plan in 0.05 s: the bar leaves before it moves)
     logged = subprocess.run([sys.executable, "-m", "vjsim", "export", str(path), "--out", str(tmp_path / "log")], capture_output=True, text=True)
     assert logged.returncode == 0 and logged.stderr == "" and "csv export of small-box" in logged.stdout  # (the paper robot is generic: CSV)

@@ -27,7 +27,7 @@ The replay checks these motions in MuJoCo; the renderer films them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,6 +38,8 @@ from .motion import Profile, path_profile
 from .program import ProgramPoint
 from .robots import Robot
 from .task import JERK_TIME, Task
+
+PLAN_TOGETHER = 4  # admissible points planned in one call (CyclePlanner.plan_points): their lifts and descents in one IK call, ~330 us a call and ~1 us a pose
 
 
 @dataclass
@@ -170,6 +172,16 @@ class CyclePlanner:
     def plan_point(self, index: int, point: ProgramPoint, q_prev: np.ndarray) -> PointCycle:
         """Approach, descend, grip, lift and (when the task has a drop-off) place and release of one admissible point."""
         return self.plan_points([index], [point], q_prev)[0]
+
+    def cycles(self, indices: list[int], points: list[ProgramPoint], q_prev: np.ndarray) -> Iterator[PointCycle]:
+        """The cycles of a program's admissible grid points ``indices`` (of its ``points``) in turn,
+        each from where the one before ends, the first from ``q_prev``: :data:`PLAN_TOGETHER` at a
+        time (:meth:`plan_points`)."""
+        for first in range(0, len(indices), PLAN_TOGETHER):
+            batch = indices[first : first + PLAN_TOGETHER]
+            cycles = self.plan_points(batch, [points[i] for i in batch], q_prev)
+            q_prev = cycles[-1].motions[-1].q[-1]
+            yield from cycles
 
     def plan_points(self, indices: list[int], points: list[ProgramPoint], q_prev: np.ndarray) -> list[PointCycle]:
         """:meth:`plan_point` of the admissible grid points ``indices`` with ``points`` in turn, each

@@ -30,13 +30,8 @@ CANDIDATE_STEP = np.radians(10.0)
 def planned_cycle_time(program: Program, planner: CyclePlanner) -> float:
     """The box's cycle [s] as ``planner`` plans it (the program's task): every admissible point's
     motions end to end, from home, without the retreat."""
-    q, total = planner.robot.home, 0.0
-    for i, point in enumerate(program.points):
-        if point.admissible:
-            motions = planner.plan_point(i, point, q).motions
-            total += sum(m.duration for m in motions)
-            q = motions[-1].q[-1]
-    return total
+    admissible = [i for i, point in enumerate(program.points) if point.admissible]
+    return sum((sum(m.duration for m in cycle.motions) for cycle in planner.cycles(admissible, program.points, planner.robot.home)), 0.0)
 
 
 def ptp_durations(task: Task, robot: Robot, delta: np.ndarray) -> np.ndarray:

@@ -52,7 +52,7 @@ from .checks import (
     motion_checks,
     point_checks,
 )
-from .cycle import CyclePlanner, Trajectory
+from .cycle import PLAN_TOGETHER, CyclePlanner, Trajectory
 from .errors import InputError
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
@@ -62,7 +62,6 @@ from .task import Task
 from .workers import in_processes
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
-POINTS_TOGETHER = 4  # admissible points whose cycles are planned, then posed and bounded in one numpy call per set of motions
 POINTS_PER_CHUNK = 200  # at most this many admissible points a range of points (~6 s at 100 x 100), taken as workers free up
 MIN_CHUNK = 10  # at least this many: a range starts by planning the previous point's cycle again (~3 ms)
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
@@ -467,11 +466,11 @@ class Replayer:
     def run_points(self, indices: list[int], points: list[ProgramPoint], q: np.ndarray, reports: list[PointReport]) -> np.ndarray:
         """Replay the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
         first from joint values ``q`` ``(6,)`` [rad], each into its report of ``reports``; returns
-        the joint values where the last cycle ends. The cycles of :data:`POINTS_TOGETHER` points at
+        the joint values where the last cycle ends. The cycles of :data:`~vjsim.cycle.PLAN_TOGETHER` points at
         a time are planned together (:meth:`~vjsim.cycle.CyclePlanner.plan_points`: each from where
         the one before ends, which MuJoCo does not change), then sampled together (:meth:`sampled`)."""
-        for first in range(0, len(indices), POINTS_TOGETHER):
-            batch = indices[first : first + POINTS_TOGETHER]
+        for first in range(0, len(indices), PLAN_TOGETHER):
+            batch = indices[first : first + PLAN_TOGETHER]
             cycles = self.planner.plan_points(batch, [points[i] for i in batch], q)
             q = cycles[-1].motions[-1].q[-1]
             sampled = iter(self.sampled([motion for cycle in cycles for motion in cycle.motions]))

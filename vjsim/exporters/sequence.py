@@ -96,15 +96,10 @@ def build_sequence(program: Program, robot: Robot, progress: bool = True) -> Mot
     ``progress`` shows a bar on a terminal)."""
     task = program.task
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), PLAN_STEP, build_cell(task, robot, visuals=False, pool=1).reach)
-    q = robot.home.copy()
-    moves, left_out = [], []
-    bar = tqdm(program.points, desc="plan", unit="point", disable=None if progress else True, leave=False, file=sys.stderr)  # a bar on a terminal only
-    for i, point in enumerate(bar):
-        if not point.admissible:
-            left_out.append((i, point.reason()))
-            continue
-        cycle = planner.plan_point(i, point, q)
-        moves.append(PointMoves(i, point, cycle))
-        q = cycle.motions[-1].q[-1]
-    retreat = planner.retreat(q, sum(m.duration for m in moves[-1].cycle.motions)) if moves else None
+    admissible = [i for i, point in enumerate(program.points) if point.admissible]
+    left_out = [(i, point.reason()) for i, point in enumerate(program.points) if not point.admissible]
+    cycles = tqdm(planner.cycles(admissible, program.points, robot.home.copy()), total=len(admissible), desc="plan", unit="point",
+                  disable=None if progress else True, leave=False, file=sys.stderr)  # a bar on a terminal only  # fmt: skip
+    moves = [PointMoves(i, program.points[i], cycle) for i, cycle in zip(admissible, cycles)]
+    retreat = planner.retreat(moves[-1].cycle.motions[-1].q[-1], sum(m.duration for m in moves[-1].cycle.motions)) if moves else None
     return MotionSequence(program, robot, moves, left_out, retreat)
