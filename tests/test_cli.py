@@ -198,7 +198,7 @@ def test_placement_shows_its_progress_on_a_terminal_and_not_in_a_log(tmp_path):
 
 
 def test_export_shows_its_planning_on_a_terminal_and_not_in_a_log(tmp_path, small_program):
-    """Planning every point's cycle takes ~3 ms a point (28.5 s for the 8,958 of 100 x 100): a bar on a terminal."""
+    """Planning every point's cycle takes ~1.6 ms a point (14.4 s for the 8,958 of 100 x 100): a bar on a terminal."""
     from vjsim.program import write_program
 
     path = tmp_path / "program.json"

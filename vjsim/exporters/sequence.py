@@ -92,7 +92,7 @@ def check_unambiguous(robot: Robot, q: np.ndarray, code: Callable[[np.ndarray], 
 
 
 def build_sequence(program: Program, robot: Robot, progress: bool = True) -> MotionSequence:
-    """Plan the validated cycle of every admissible point of ``program`` once (~3 ms a point:
+    """Plan the validated cycle of every admissible point of ``program`` once (~1.6 ms a point:
     ``progress`` shows a bar on a terminal)."""
     task = program.task
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), PLAN_STEP, build_cell(task, robot, visuals=False, pool=1).reach)
