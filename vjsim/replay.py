@@ -418,7 +418,7 @@ class Replayer:
         mujoco.mj_collision(m, d)
         seated = t.seat is not None and t.seat[i] <= self.clearance * (1 + 1e-6)
         sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], {}, seated)
-        if d.ncon:  # (building d.contact costs ~0.1 ms, so only when there are contacts)
+        if d.ncon:
             contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
             near, slot_of, mover_of, carried, floor = sample.near, self.slot_of, self.mover_of, self.carried, cell.floor_geom
             for dist, (g1, g2) in zip(contacts.dist[: d.ncon].tolist(), contacts.geom[: d.ncon].tolist()):  # (a few: plain Python is quicker than numpy)
