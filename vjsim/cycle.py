@@ -175,13 +175,18 @@ class CyclePlanner:
 
     def cycles(self, indices: list[int], points: list[ProgramPoint], q_prev: np.ndarray) -> Iterator[PointCycle]:
         """The cycles of a program's admissible grid points ``indices`` (of its ``points``) in turn,
-        each from where the one before ends, the first from ``q_prev``: :data:`PLAN_TOGETHER` at a
-        time (:meth:`plan_points`)."""
+        each from where the one before ends, the first from ``q_prev`` (:meth:`batches`)."""
+        for _, cycles in self.batches(indices, points, q_prev):
+            yield from cycles
+
+    def batches(self, indices: list[int], points: list[ProgramPoint], q_prev: np.ndarray) -> Iterator[tuple[list[int], list[PointCycle]]]:
+        """:meth:`cycles` :data:`PLAN_TOGETHER` at a time (:meth:`plan_points`): each batch's grid
+        indices and cycles."""
         for first in range(0, len(indices), PLAN_TOGETHER):
             batch = indices[first : first + PLAN_TOGETHER]
             cycles = self.plan_points(batch, [points[i] for i in batch], q_prev)
             q_prev = cycles[-1].motions[-1].q[-1]
-            yield from cycles
+            yield batch, cycles
 
     def plan_points(self, indices: list[int], points: list[ProgramPoint], q_prev: np.ndarray) -> list[PointCycle]:
         """:meth:`plan_point` of the admissible grid points ``indices`` with ``points`` in turn, each

@@ -52,7 +52,7 @@ from .checks import (
     motion_checks,
     point_checks,
 )
-from .cycle import PLAN_TOGETHER, CyclePlanner, Trajectory
+from .cycle import CyclePlanner, Trajectory
 from .errors import InputError
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
@@ -466,21 +466,21 @@ class Replayer:
     def run_points(self, indices: list[int], points: list[ProgramPoint], q: np.ndarray, reports: list[PointReport]) -> np.ndarray:
         """Replay the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
         first from joint values ``q`` ``(6,)`` [rad], each into its report of ``reports``; returns
-        the joint values where the last cycle ends. The cycles of :data:`~vjsim.cycle.PLAN_TOGETHER` points at
-        a time are planned together (:meth:`~vjsim.cycle.CyclePlanner.plan_points`: each from where
-        the one before ends, which MuJoCo does not change), then sampled together (:meth:`sampled`)."""
-        for first in range(0, len(indices), PLAN_TOGETHER):
-            batch = indices[first : first + PLAN_TOGETHER]
-            cycles = self.planner.plan_points(batch, [points[i] for i in batch], q)
+        the joint values where the last cycle ends. The cycles of a few points at a time are
+        planned together (:meth:`~vjsim.cycle.CyclePlanner.batches`: each from where the one before
+        ends, which MuJoCo does not change), then sampled together (:meth:`sampled`)."""
+        done = 0
+        for batch, cycles in self.planner.batches(indices, points, q):
             q = cycles[-1].motions[-1].q[-1]
             sampled = iter(self.sampled([motion for cycle in cycles for motion in cycle.motions]))
-            for i, cycle, report in zip(batch, cycles, reports[first:]):
+            for i, cycle, report in zip(batch, cycles, reports[done:]):
                 for entry in point_checks():
                     entry.run(points[i], cycle, report)
                 for motion in cycle.motions:
                     if motion.motion == "grip":
                         self.hold(i)
                     self.check(motion, report, next(sampled))
+            done += len(batch)
         return q
 
 
