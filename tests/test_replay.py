@@ -80,7 +80,7 @@ def test_every_slot_keeps_its_distance_between_measured_samples(clean):
             samples = [replayer._sample(t, j) for j in k]
             for (a, b), (x, y) in zip(zip(k[:-1], k[1:]), zip(samples[:-1], samples[1:])):
                 span = cum[b] - cum[a]
-                gap = np.array([x.near.get(s, m) + y.near.get(s, m) for s, m in enumerate(replayer.slot_margin)]) - 2 * replayer.reserve
+                gap = np.array([x.near.get(s, m) + y.near.get(s, m) for s, m in enumerate(replayer._look(motion.kind).slot_margin)]) - 2 * replayer.reserve
                 assert np.all(span <= gap * (1 + 1e-9)) or span[: len(tool)].max() <= replayer.step * (1 + 1e-9), (motion.motion, a, b)
             assert replayer.stride[tool] == pytest.approx(replayer.step + LOOKAHEAD[motion.kind]) and replayer.stride[~tool] == pytest.approx(replayer.step + LOOKAHEAD_ARM)
             q = motion.q[-1]
@@ -381,7 +381,7 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
     for motion in replayer.planner.plan_point(0, clean.points[0], KR6.home).motions:
         replayer.look(motion.kind)
         t, travel, _ = replayer.sampled([motion])[0]
-        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer.sampling * (1 + 1e-9)), motion.motion
+        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer._look(motion.kind).sampling * (1 + 1e-9)), motion.motion
 
 
 def test_motions_sampled_together_are_sampled_as_alone(clean):
@@ -415,9 +415,9 @@ def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
 
     replayer.look("PTP")
     t, travel, _ = replayer.sampled([jumping(approach.s)])[0]
-    assert len(t.q) > len(approach.q) and travel.shape == (len(t.q) - 1, len(replayer.sampling))
+    assert len(t.q) > len(approach.q) and travel.shape == (len(t.q) - 1, len(replayer._look("PTP").sampling))
     assert np.allclose(travel, replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)))
-    assert (travel > replayer.sampling).any(axis=1).sum() == 1  # the jump, and only the jump, left as it is
+    assert (travel > replayer._look("PTP").sampling).any(axis=1).sum() == 1  # the jump, and only the jump, left as it is
 
 
 def test_a_pair_the_proof_does_not_follow_stops_the_replay():

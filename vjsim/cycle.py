@@ -140,12 +140,11 @@ class CyclePlanner:
         """The LIN timing of a point's lift (and descent): :func:`lift_profile`."""
         return lift_profile(self.task, point.alpha[1] - point.alpha[0])
 
-    def lift_path(self, index: int, point: ProgramPoint, reverse: bool = False, timing: tuple[Profile, np.ndarray] | None = None) -> Trajectory:
+    def lift_path(self, index: int, point: ProgramPoint, reverse: bool = False) -> Trajectory:
         """The LIN lift of a point (or, ``reverse``, the descent along it), first sampled by ``step``
         of its height plus its α turn at joint 6's reach, and at the optimiser's samples. Its lift
-        fraction λ follows the LIN profile (the descent's is 1 − λ); ``timing``: that profile and
-        its :meth:`sample_fractions`, where the caller has them already."""
-        return self._solved([_Lin(self, index, point, timing or self.lift_timing(point), reverse)])[0]
+        fraction λ follows the LIN profile (the descent's is 1 − λ)."""
+        return self._solved([_Lin(self, index, point, self.lift_timing(point), reverse)])[0]
 
     def _solved(self, lins: list[_Lin]) -> list[Trajectory]:
         """The LIN motions ``lins`` at their first sampling, their joint values solved in one call of the IK."""

@@ -140,11 +140,11 @@ class Replayer:
         self.planner = CyclePlanner(cell.task, robot, geometry, min(strides["LIN"], strides["GRIPPER"]), cell.reach, ptp_step=strides["PTP"], sample_time=JOINT_SAMPLE)
 
     def look(self, kind: str) -> None:
-        """MuJoCo's margins for motions of ``kind`` from now on, and with them the slots' margins,
-        strides and sampling (:meth:`_look`)."""
+        """MuJoCo's margins for motions of ``kind`` from now on, and with them the slots' margins and
+        strides that the walk reads (:meth:`_look`)."""
         self.kind = kind
         look = self._look(kind)
-        self.slot_margin, self.slot_stride, self.sampling, self.margins, self.strides = look.slot_margin, look.slot_stride, look.sampling, look.margins, look.strides
+        self.slot_stride, self.margins, self.strides = look.slot_stride, look.margins, look.strides
         self.model.geom_margin[self.colliders] = look.geoms
         self.stride = self.slot_stride[: len(self.cell.chain) + 1]
 
