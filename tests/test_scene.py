@@ -214,6 +214,28 @@ def test_box_spheres_cover_the_box_and_stay_small(half):
     assert radius.max() < np.linalg.norm(half)  # tighter than the one sphere through the box's corners
 
 
+@pytest.mark.parametrize("source", ["kr6", "paper"])
+def test_body_poses_are_mujocos_kinematics(source):
+    """:meth:`CellModel.body_poses` gives every moving body the pose MuJoCo's kinematics gives
+    it, for random joint values and finger openings (the KR 6's meshes, the paper robot's
+    primitives)."""
+    task = parse_task_text(TASK, "cell.toml") if source == "kr6" else load_task(builtin_task_path("paper_box"))
+    robot = load_robot(task.robot)
+    cell = build_cell(task, robot, visuals=False)
+    m, data = cell.model, mujoco.MjData(cell.model)
+    rng = np.random.default_rng(11)
+    q = rng.uniform(robot.lower, robot.upper, size=(30, 6))
+    opening = rng.uniform(0.0, task.gripper.stroke, size=30)
+    pos, rot = cell.body_poses(q, opening)
+    bodies = [link.body for link in cell.chain]
+    assert pos.shape == (30, len(bodies), 3) and rot.shape == (30, len(bodies), 3, 3)
+    for qi, oi, p, r in zip(q, opening, pos, rot):
+        data.qpos[cell.qpos_adr], data.qpos[cell.finger_qpos] = qi, oi
+        mujoco.mj_kinematics(m, data)
+        assert np.allclose(p, data.xpos[bodies], rtol=0, atol=1e-12)
+        assert np.allclose(r, data.xmat[bodies].reshape(-1, 3, 3), rtol=0, atol=1e-12)
+
+
 def test_travel_bounds_every_collider_point_and_sees_a_turn_about_the_tool_axis():
     """:func:`rigid_travel` bounds how far every point of every collider box moves between two
     poses (the mesh vertices of the arm, the gripper, the held tube), and a tool turning about its

@@ -122,20 +122,29 @@ class CellModel:
     def body_poses(self, q: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World poses of the arm's and gripper's moving bodies (:attr:`chain`'s order) for joint
         values ``q`` ``(n, 6)`` [rad] and finger openings ``(n,)`` [m], as MuJoCo's kinematics gives
-        them: positions ``(n, B, 3)`` and rotations ``(n, B, 3, 3)``."""
+        them: positions ``(n, B, 3)`` and rotations ``(n, B, 3, 3)``. A hinge turns its body by
+        R·(I + sin θ·K + (1 − cos θ)·K²) (Rodrigues; K the axis' cross-product matrix); every
+        product with a body's fixed offset is one matrix product over all samples."""
         n = len(q)
         values = np.concatenate([np.asarray(q, dtype=float), np.repeat(np.asarray(opening, dtype=float)[:, None], 2, axis=1)], axis=1)
-        pos, rot = np.empty((n, len(self.chain), 3)), np.empty((n, len(self.chain), 3, 3))
+        pos, rot = np.empty((len(self.chain), n, 3)), np.empty((len(self.chain), n, 3, 3))  # (body first: each body's rows contiguous)
         for k, link in enumerate(self.chain):
-            p0, R0 = (pos[:, link.parent], rot[:, link.parent]) if link.parent >= 0 else (link.p0, link.R0)
-            np.add(p0, R0 @ link.pos, out=pos[:, k])
-            if link.kind == "hinge":
-                np.matmul(R0 @ link.rot, _axis_rotation(link.axis, values[:, link.value]), out=rot[:, k])
+            if link.parent >= 0:
+                p0, R0 = pos[link.parent], rot[link.parent]
+                np.add(p0, (R0.reshape(-1, 3) @ link.pos).reshape(n, 3), out=pos[k])
+                R = (R0.reshape(-1, 3) @ link.rot).reshape(n, 3, 3)
             else:
-                rot[:, k] = R0 @ link.rot
+                pos[k], R = link.p0 + link.R0 @ link.pos, np.broadcast_to(link.R0 @ link.rot, (n, 3, 3))
+            if link.kind == "hinge":
+                angle = values[:, link.value, None, None]
+                K = _cross_matrix(link.axis)
+                RK = (np.ascontiguousarray(R).reshape(-1, 3) @ K).reshape(n, 3, 3)
+                rot[k] = R + np.sin(angle) * RK + (1.0 - np.cos(angle)) * (RK.reshape(-1, 3) @ K).reshape(n, 3, 3)
+            else:
+                rot[k] = R
                 if link.kind == "slide":
-                    pos[:, k] += (rot[:, k] @ link.axis) * values[:, link.value, None]
-        return pos, rot
+                    pos[k] += (rot[k].reshape(-1, 3) @ link.axis).reshape(n, 3) * values[:, link.value, None]
+        return pos.transpose(1, 0, 2), rot.transpose(1, 0, 2, 3)
 
     def motion_poses(self, q: np.ndarray, opening: np.ndarray, T_tcp: np.ndarray, holding: bool) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`body_poses` for a motion's samples, with the held tube's pose (its centre and the
@@ -250,25 +259,31 @@ class CellModel:
         with the box.
         """
         body, local, radius = self._spheres
-        keep = body < pos.shape[1]
-        within = np.broadcast_to(np.asarray(within, dtype=float), (len(pos), len(self.chain) + 1))
-        body, local = body[keep], local[keep]
-        radius = radius[keep] + within[:, body] * (1 + 1e-6) + 1e-9  # (n, K)
-        centres = pos[:, body] + np.einsum("nkij,kj->nki", rot[:, body], local)
+        n, bodies = pos.shape[:2]
+        kept = np.searchsorted(body, bodies)  # (the spheres lie in the bodies' order: the held tube's last)
+        within = np.broadcast_to(np.asarray(within, dtype=float), (n, len(self.chain) + 1))
+        radius = radius[:kept, None] + within.T[body[:kept]] * (1 + 1e-6) + 1e-9  # (K, n)
         task, sc = self.task, self.task.scene
         C = self.T_base_box
-        p = (centres - C[:3, 3]) @ C[:3, :3]  # (n, K, 3) in the box frame
-        dz = np.maximum.reduce([p[..., 2], -sc.tube_height - p[..., 2], np.zeros(p.shape[:2])])
+        origin = ((pos - C[:3, 3]).reshape(-1, 3) @ C[:3, :3]).reshape(n, bodies, 3)  # each body's origin in the box frame
+        turn = (np.ascontiguousarray(rot.transpose(1, 3, 0, 2)).reshape(-1, 3) @ C[:3, :3]).reshape(bodies, 3, 3 * n)  # R_bᵀ·C_R by body, a row of it per sample
+        p = np.empty((kept, n, 3))  # (K, n, 3): the spheres' centres in the box frame, each body's in one product
+        for k, (first, last) in enumerate(zip(np.searchsorted(body, range(bodies)), np.searchsorted(body, range(1, bodies + 1)))):
+            np.matmul(local[first:last], turn[k], out=p[first:last].reshape(last - first, 3 * n))
+            p[first:last] += origin[:, k]
+        dz = np.maximum(np.maximum(p[..., 2], -sc.tube_height - p[..., 2]), 0.0)
         close = dz < radius
         rho = sc.tube_radius + np.sqrt(radius[close] ** 2 - dz[close] ** 2)
-        xy = p[close][:, :2]
-        count, pitch = np.array(task.count), np.array(task.pitch)
-        lo = np.clip(np.ceil((xy - rho[:, None]) / pitch), 0, count).astype(int)
-        hi = np.clip(np.floor((xy + rho[:, None]) / pitch) + 1, 0, count).astype(int)  # exclusive
-        ok = np.all(hi > lo, axis=1)
-        bounds = np.array([0, len(pos)]) if starts is None else np.asarray(starts)
-        motion = np.searchsorted(bounds, np.nonzero(close)[0][ok], side="right") - 1  # the motion of each rectangle's sample
-        near = _stamped(count, lo[ok], hi[ok], motion, len(bounds) - 1)
+        count = np.array(task.count)
+        lo, hi = np.empty((2, len(rho)), dtype=int), np.empty((2, len(rho)), dtype=int)  # each rectangle's first and last + 1 grid index, in x and y
+        for axis, (points, pitch) in enumerate(zip(count, task.pitch)):
+            centre = p[..., axis][close]
+            lo[axis] = np.minimum(np.maximum(np.ceil((centre - rho) / pitch), 0), points)
+            hi[axis] = np.minimum(np.maximum(np.floor((centre + rho) / pitch) + 1, 0), points)
+        ok = (hi[0] > lo[0]) & (hi[1] > lo[1])
+        bounds = np.array([0, n]) if starts is None else np.asarray(starts)
+        motion = np.searchsorted(bounds, np.nonzero(close)[1][ok], side="right") - 1  # the motion of each rectangle's sample
+        near = _stamped(count, lo[:, ok], hi[:, ok], motion, len(bounds) - 1)
         return near[0] if starts is None else near
 
     def tube_name(self, index: int) -> str:
@@ -377,20 +392,19 @@ class CellModel:
 
 def _stamped(count: np.ndarray, lo: np.ndarray, hi: np.ndarray, motion: np.ndarray, motions: int) -> np.ndarray:
     """The grid points ``(M, P)`` bool of a grid of ``count`` ``(2,)`` points that lie in one of
-    each motion's rectangles, from ``lo`` to ``hi`` (exclusive) ``(R, 2)``, rectangle r of motion
+    each motion's rectangles, from ``lo`` to ``hi`` (exclusive) ``(2, R)`` (x, then y), rectangle r of motion
     ``motion[r]`` of M ``motions``: 2-D difference arrays summed in the window of the grid that
     the rectangles span alone."""
     near = np.zeros((motions, *count), dtype=bool)
-    if not len(lo):
+    if not lo.shape[1]:
         return near.reshape(motions, -1)
-    origin = lo.min(axis=0)
-    lo, hi = lo - origin, hi - origin
-    size = hi.max(axis=0)
-    stamps = np.zeros((motions, *(size + 1)), dtype=np.int64)
-    np.add.at(stamps, (motion, lo[:, 0], lo[:, 1]), 1)
-    np.add.at(stamps, (motion, hi[:, 0], lo[:, 1]), -1)
-    np.add.at(stamps, (motion, lo[:, 0], hi[:, 1]), -1)
-    np.add.at(stamps, (motion, hi[:, 0], hi[:, 1]), 1)
+    origin = lo.min(axis=1)
+    (x0, y0), (x1, y1) = lo - origin[:, None], hi - origin[:, None]
+    size = np.array([x1.max(), y1.max()])
+    rows = motion * (size[0] + 1)
+    flat = np.concatenate([((rows + x) * (size[1] + 1) + y) for x, y in ((x0, y0), (x1, y0), (x0, y1), (x1, y1))])
+    weight = np.repeat([1.0, -1.0, -1.0, 1.0], len(motion))
+    stamps = np.bincount(flat, weight, minlength=motions * (size[0] + 1) * (size[1] + 1)).reshape(motions, size[0] + 1, size[1] + 1)  # (exact: small integers)
     near[:, origin[0] : origin[0] + size[0], origin[1] : origin[1] + size[1]] = stamps.cumsum(axis=1).cumsum(axis=2)[:, : size[0], : size[1]] > 0
     return near.reshape(motions, -1)
 
@@ -400,10 +414,9 @@ def _matrix(quat: np.ndarray) -> np.ndarray:
     return Rotation.from_quat(np.roll(np.asarray(quat, dtype=float), -1)).as_matrix()
 
 
-def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations ``(n, 3, 3)`` by ``angle`` ``(n,)`` [rad] about the unit ``axis`` ``(3,)`` (Rodrigues)."""
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + np.multiply.outer(np.sin(angle), K) + np.multiply.outer(1.0 - np.cos(angle), K @ K)
+def _cross_matrix(axis: np.ndarray) -> np.ndarray:
+    """K ``(3, 3)`` with K·x = ``axis`` × x."""
+    return np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
 
 
 def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -419,13 +432,15 @@ def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.nd
     Q = np.matmul(np.swapaxes(rot[:-1], -1, -2), rot[1:])
     trace = Q[..., 0, 0] + Q[..., 1, 1] + Q[..., 2, 2]
     chord = np.sqrt(np.maximum(3.0 - trace, 0.0))  # 2 sin(θ/2) = √(2 − 2 cos θ), and tr Q = 1 + 2 cos θ
-    w = np.stack([Q[..., 2, 1] - Q[..., 1, 2], Q[..., 0, 2] - Q[..., 2, 0], Q[..., 1, 0] - Q[..., 0, 1]], axis=-1)  # 2 sin θ · u
-    u = w / np.maximum(np.sqrt(np.sum(w * w, axis=-1, keepdims=True)), 1e-300)
+    w = (Q[..., 2, 1] - Q[..., 1, 2], Q[..., 0, 2] - Q[..., 2, 0], Q[..., 1, 0] - Q[..., 0, 1])  # 2 sin θ · u, each (n − 1, K)
+    norm = np.maximum(np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]), 1e-300)
+    along = np.matmul(corners, np.stack([(c / norm).T for c in w], axis=1))  # (K, m, n − 1): p·u, one product per body
     square = np.sum(corners * corners, axis=-1)  # (K, m)
-    along = np.matmul(corners, u[..., None])[..., 0]  # (n − 1, K, m)
-    across = np.sqrt(np.maximum(np.where(trace[..., None] > 1.0, square - along * along, square).max(axis=-1, initial=0.0), 0.0))  # cos θ = (tr Q − 1)/2 > 0
+    along *= along
+    across = np.subtract(square[..., None], along, out=along).max(axis=1, initial=0.0).T  # |p⊥|² at the farthest corner
+    across = np.sqrt(np.maximum(np.where(trace > 1.0, across, square.max(axis=-1, initial=0.0)), 0.0))  # cos θ = (tr Q − 1)/2 > 0
     step = np.diff(pos, axis=0)
-    return np.sqrt(np.sum(step * step, axis=-1)) + chord * across
+    return np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1] + step[..., 2] * step[..., 2]) + chord * across
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
