@@ -229,7 +229,7 @@ def check_lifts(robot: Robot, solution: VirtualSolution, geometry: LiftGeometry,
     ``motion.wrist_singularity`` (a bend that changes sign between two samples crossed it)."""
     motion = geometry.motion
     q = robot.branch_path(solution.q)
-    sample_margin = robot.limit_margin(q).min(axis=-1)
+    sample_margin = robot.least_limit_margin(q)
     margin = sample_margin.min(axis=-1)
     violation = np.maximum(-margin, 0.0)
     steps = np.abs(np.diff(q, axis=-2))

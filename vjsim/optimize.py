@@ -215,7 +215,7 @@ def _maximise_margin(robot, geometry, point, alpha0, alpha1, config, result: Lif
         m = np.take_along_axis(centre.reshape(b, -1), active, axis=1)
         a = np.take_along_axis((slope[..., None] * weights[:, None, :]).reshape(b, -1, 2), active[..., None], axis=1)
         candidates = _max_min_vertices(m, a, box[idx])
-        model = (m[:, None, :] + candidates @ np.swapaxes(a, 1, 2)).min(axis=-1)  # (b, C)
+        model = (m[:, :, None] + a @ np.swapaxes(candidates, 1, 2)).min(axis=1)  # (b, C): each candidate's worst active margin (reduced over the middle axis: the short last one costs twice)
         pick = np.argmax(model, axis=1)
         promise = model[np.arange(b), pick] - score[idx]
         hopeful = promise >= options.margin_tolerance / 2

@@ -7,6 +7,7 @@ each robot is kept in :attr:`Robot.source`. Lengths [m], angles [rad], speeds [r
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass, field
 
@@ -114,6 +115,12 @@ class Robot:
         """Signed distance [rad] ``(..., 6)`` to the nearer limit: > 0 inside, < 0 outside (as given, no 2π shift)."""
         q = np.asarray(q, dtype=float)
         return np.minimum(q - self.lower, self.upper - q)
+
+    def least_limit_margin(self, q: np.ndarray) -> np.ndarray:
+        """The smallest joint's :meth:`limit_margin` [rad] ``(...)`` (as elementwise minima over the
+        joints: numpy's reduction over the short last axis costs ~4× as much)."""
+        margin = self.limit_margin(q)
+        return functools.reduce(np.minimum, (margin[..., j] for j in range(margin.shape[-1])))
 
     def best_branch_margin(self, q: np.ndarray) -> np.ndarray:
         """Signed margin [rad] ``(..., 6)`` of each joint on its best 2π-equivalent: −violation outside.
