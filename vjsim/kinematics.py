@@ -73,17 +73,13 @@ def _to_joint(p: OpwParameters, theta: np.ndarray) -> np.ndarray:
 
 
 def _rz_ry(az: np.ndarray, ay: np.ndarray) -> np.ndarray:
-    """Rz(az)·Ry(ay), shape ``(..., 3, 3)``."""
+    """Rz(az)·Ry(ay), shape ``(..., 3, 3)`` (written entry by entry: on small batches stacking the rows costs several times more)."""
     cz, sz, cy, sy = np.cos(az), np.sin(az), np.cos(ay), np.sin(ay)
-    zero = np.zeros_like(az)
-    return np.stack(
-        [
-            np.stack([cz * cy, -sz, cz * sy], axis=-1),
-            np.stack([sz * cy, cz, sz * sy], axis=-1),
-            np.stack([-sy, zero, cy], axis=-1),
-        ],
-        axis=-2,
-    )
+    R = np.empty(np.shape(az) + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cz * cy, -sz, cz * sy
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = sz * cy, cz, sz * sy
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sy, 0.0, cy
+    return R
 
 
 def forward(p: OpwParameters, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
