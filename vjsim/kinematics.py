@@ -144,7 +144,7 @@ def _arm(p: OpwParameters, centre: np.ndarray, slot: np.ndarray):
     dz = cz - p.c1
     s = np.hypot(h, dz)
     kappa = p.forearm
-    k = np.clip(kappa, np.abs(s - p.c2), s + p.c2)
+    k = np.minimum(np.maximum(kappa, np.abs(s - p.c2)), s + p.c2)  # (np.clip costs several times more on small arrays)
     reach_excess = np.maximum(np.abs(s - p.c2) - kappa, kappa - s - p.c2)
     v = k - kappa
     v = v + np.where(v > 0.0, deficit, -deficit)
@@ -155,8 +155,8 @@ def _arm(p: OpwParameters, centre: np.ndarray, slot: np.ndarray):
     short, long_ = kappa < np.abs(s - p.c2), kappa > s + p.c2
     cos_a = np.where(short, 1.0, np.where(long_, -1.0, cos_a))
     cos_b = np.where(short, np.where(s >= p.c2, 1.0, -1.0), np.where(long_, -1.0, cos_b))
-    alpha = np.arccos(np.clip(cos_a, -1.0, 1.0))
-    beta = np.arccos(np.clip(cos_b, -1.0, 1.0))
+    alpha = np.arccos(np.minimum(np.maximum(cos_a, -1.0), 1.0))
+    beta = np.arccos(np.minimum(np.maximum(cos_b, -1.0), 1.0))
     elbow = np.where(slot % 2 == 0, 1.0, -1.0)
     lean = np.arctan2(h, dz)
     theta2 = -elbow * alpha + np.where(back, -lean, lean)
@@ -186,7 +186,9 @@ def _wrist(R: np.ndarray, theta1: np.ndarray, theta23: np.ndarray) -> np.ndarray
     c4, s4, c5, s5 = np.cos(t4), np.sin(t4), np.cos(t5), np.sin(t5)
     m00 = c4 * c5 * r00 + s4 * c5 * r10 - s5 * r20
     m10 = -s4 * r00 + c4 * r10
-    return np.stack([t4, t5, np.arctan2(m10, m00)], axis=-1)
+    wrist = np.empty(np.shape(t4) + (3,))
+    wrist[..., 0], wrist[..., 1], wrist[..., 2] = t4, t5, np.arctan2(m10, m00)
+    return wrist
 
 
 _FLIP = np.array([np.pi, 0.0, -np.pi])
@@ -203,7 +205,8 @@ def _solve(p: OpwParameters, T: np.ndarray, config: np.ndarray) -> tuple[np.ndar
     t1, t2, t3, v, reach, axis = _arm(p, wrist_centre(p, T), config % 4)
     wrist = _wrist(T[..., :3, :3], t1, t2 + t3)
     wrist = np.where((config >= 4)[..., None], _flip(wrist), wrist)
-    theta = np.concatenate([np.stack([t1, t2, t3], axis=-1), wrist], axis=-1)
+    theta = np.empty(np.shape(t1) + (6,))
+    theta[..., 0], theta[..., 1], theta[..., 2], theta[..., 3:] = t1, t2, t3, wrist
     return _to_joint(p, theta), v, reach, axis
 
 
