@@ -177,10 +177,12 @@ class CellModel:
         sc = self.task.scene
         return np.stack([link.corners for link in self.chain] + [_box_corners(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))])
 
-    @property
+    @cached_property
     def slot_park(self) -> np.ndarray:
-        """Where the tube slots wait, unused ``(S, 3)`` [m]."""
-        return _slot_park(np.arange(len(self.slot_geoms)))
+        """Where the tube slots wait, unused ``(S, 3)`` [m] (read-only: the replay parks the unused slots before every motion)."""
+        park = _slot_park(np.arange(len(self.slot_geoms)))
+        park.flags.writeable = False
+        return park
 
     @cached_property
     def moving_geoms(self) -> np.ndarray:
