@@ -83,6 +83,6 @@ def rotation_angle_between(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     Computed from the skew part and the trace with atan2, accurate for tiny angles too.
     """
     D = np.einsum("...ji,...jk->...ik", Ra, Rb)
-    skew = np.stack([D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]], axis=-1)
+    x, y, z = D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]
     trace = D[..., 0, 0] + D[..., 1, 1] + D[..., 2, 2]
-    return np.arctan2(0.5 * np.linalg.norm(skew, axis=-1), 0.5 * (trace - 1.0))
+    return np.arctan2(0.5 * np.sqrt(x * x + y * y + z * z), 0.5 * (trace - 1.0))
