@@ -278,6 +278,26 @@ def test_ranges_of_points_on_two_processes_give_the_same_report(clean):
     assert report_dict(tampered, replay_program(tampered, KR6, workers=1)) == report_dict(tampered, replay_program(tampered, KR6, workers=3))
 
 
+def _blas_threads(_item) -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+def test_worker_processes_run_blas_on_one_thread():
+    """The replay's workers share the cores: none starts BLAS threads of its own (OpenBLAS's
+    spinning threads nearly halved the 2-process replay), while the caller keeps its own."""
+    from threadpoolctl import threadpool_limits
+
+    from vjsim.workers import in_processes
+
+    with threadpool_limits(2):  # the caller as numpy starts it on this 2-core machine
+        caller = _blas_threads(None)
+        workers = in_processes(_blas_threads, [0, 1, 2, 3], 2)
+    assert caller and all(n == 2 for n in caller)
+    assert workers == [[1] * len(caller)] * 4
+
+
 def test_ranges_shrink_towards_the_end_and_cover_every_point_in_order():
     """The guided schedule: the workers' last ranges are short, so they finish close together."""
     from vjsim.replay import MIN_CHUNK, POINTS_PER_CHUNK, point_ranges

@@ -9,6 +9,8 @@ back in order. An interrupt, a SIGTERM or any error in the caller terminates eve
 and is raised again, so nothing runs on. Items and results travel through pipes: keep them small,
 and give what every item needs once per worker, through the initialiser (a large item in the
 queue to terminated workers could block its feeder thread, and hang the exit: CPython gh-107219).
+Each worker runs numpy's BLAS on one thread: the workers already share the cores, and OpenBLAS
+threads of their own, spinning while they wait, took the KR 6 replay on 2 processes from 5.5 s to 9.8 s.
 """
 
 from __future__ import annotations
@@ -18,13 +20,15 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 
 def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, initializer: Callable[..., None] | None = None, initargs: tuple = (),
                  done: Callable[[Any], None] | None = None) -> list[Any]:  # fmt: skip
     """``[fn(item) for item in items]`` on ``workers`` processes, each started with
     ``initializer(*initargs)``; ``done(item)`` is called as each result arrives, in order (a progress bar)."""
     context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=initializer, initargs=initargs)
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start, initargs=(initializer, initargs))
     try:
         futures = [pool.submit(fn, item) for item in items]  # (not pool.map: its generator, interrupted, cancels the futures that the executor then fails to fail, with a traceback)
         results = []
@@ -39,3 +43,10 @@ def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, i
         pool.shutdown()  # (the executor finds its workers gone and fails every future; cancelling them first made it trip over the cancelled ones, and hang)
         raise
     return results
+
+
+def _start(initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    """A worker's start: native thread pools (BLAS) on one thread, then ``initializer(*initargs)``."""
+    threadpool_limits(1)
+    if initializer is not None:
+        initializer(*initargs)
