@@ -420,6 +420,32 @@ def test_motions_sampled_together_are_sampled_as_alone(clean):
         assert np.array_equal(t.q, alone.q) and np.array_equal(travel, travel_alone) and np.array_equal(near, near_alone), motion.motion
 
 
+def test_motions_measured_together_are_measured_as_alone(clean):
+    """Three points' cycles walked in MuJoCo together, the motions that need a finer sampling
+    refined together (one IK call for the LIN ones): every motion's samples, measured samples,
+    travel and near pairs are exactly those it has when measured alone."""
+    replayer = _replayer(CELL, lookahead=True)
+    q, motions, owners = KR6.home, [], []
+    for i, point in enumerate(clean.points[:3]):
+        cycle = replayer.planner.plan_point(i, point, q).motions
+        motions, owners, q = motions + cycle, owners + [i] * len(cycle), cycle[-1].q[-1]
+    sampled, tubes = [], []
+    for i, motion, (t, _, near) in zip(owners, motions, replayer.sampled(motions)):
+        if motion.motion == "grip":
+            replayer.hold(i)
+        tubes.append(replayer.standing_near(near))
+        coarse = dataclasses.replace(t.resample(np.union1d(t.s[::6], [1.0])), start=t.start)  # too coarse where bodies come close: refined
+        sampled.append((coarse, replayer.travel(*replayer.cell.motion_poses(coarse.q, coarse.opening, coarse.T_tcp, coarse.holding)), near))
+    together = replayer.measure_together([(t, travel, standing) for (t, travel, _), standing in zip(sampled, tubes)])
+    refined = [k for k, (record, (t, _, _)) in enumerate(zip(together, sampled)) if len(record.trajectory.s) > len(t.s)]
+    assert len([k for k in refined if motions[k].kind == "LIN"]) >= 2 and len({motions[k].kind for k in refined}) >= 2  # LIN motions refined in one IK call, and other kinds
+    for k, ((t, travel, _), standing, record) in enumerate(zip(sampled, tubes, together)):
+        alone = replayer.measure_together([(t, travel, standing)])[0]
+        assert np.array_equal(record.trajectory.s, alone.trajectory.s) and np.array_equal(record.trajectory.q, alone.trajectory.q), k
+        assert np.array_equal(record.measured, alone.measured) and np.array_equal(record.displacement, alone.displacement), k
+        assert record.proximity.distance == alone.proximity.distance and np.array_equal(record.tcp_pos, alone.tcp_pos), k
+
+
 def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
     """A jump that no refinement closes (in a real cycle the IK flipping the wrist, which
     joint_jump fails; here the approach with A4 jumping half way): after its refinements the

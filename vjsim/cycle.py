@@ -68,9 +68,7 @@ class Trajectory:
 
     def refined(self, parts: np.ndarray) -> Trajectory:
         """The motion with interval i split into ``parts[i]`` ``(n − 1,)`` equal parameter steps."""
-        if np.max(parts, initial=1) <= 1:
-            return self
-        return replace(self.resample(split(self.s, parts)), start=self.start)
+        return refined_together([self], [parts])[0]
 
     def time(self, step: int) -> float:
         """When sample ``step`` is reached in the point's cycle [s]."""
@@ -146,9 +144,9 @@ class CyclePlanner:
         fraction λ follows the LIN profile (the descent's is 1 − λ)."""
         return self._solved([_Lin(self, index, point, self.lift_timing(point), reverse)])[0]
 
-    def _solved(self, lins: list[_Lin]) -> list[Trajectory]:
-        """The LIN motions ``lins`` at their first sampling, their joint values solved in one call of the IK."""
-        firsts = [lin.first() for lin in lins]
+    def _solved(self, lins: list[_Lin], samplings: list[np.ndarray] | None = None) -> list[Trajectory]:
+        """The LIN motions ``lins`` at ``samplings`` (default: their first), their joint values solved in one call of the IK."""
+        firsts = [lin.first() for lin in lins] if samplings is None else samplings
         poses = [lin.poses(s) for lin, s in zip(lins, firsts)]
         q, v = self.robot.ik_virtual(np.concatenate([T for _, T in poses]) @ self.geometry.T_tcp_flange, np.concatenate([np.full(len(s), lin.point.config) for lin, s in zip(lins, firsts)]))
         cuts = np.cumsum([0] + [len(s) for s in firsts])
@@ -266,14 +264,32 @@ class _Lin:
         q = unwrap(np.concatenate([point.q[:1], q]), axis=0)[1:]  # continue from the program's branch
         dt = np.diff(s) * duration
         if self.reverse:
-            return Trajectory("descend", "LIN", q, T_tcp, dt, False, np.full(len(s), planner.stroke), point.config, v, s=s, resample=self.at, duration=duration)
-        return Trajectory("lift", "LIN", q, T_tcp, dt, True, np.zeros(len(s)), point.config, v, seat=lam * planner.task.lift_height, s=s, resample=self.at, duration=duration)
+            return Trajectory("descend", "LIN", q, T_tcp, dt, False, np.full(len(s), planner.stroke), point.config, v, s=s, resample=self, duration=duration)
+        return Trajectory("lift", "LIN", q, T_tcp, dt, True, np.zeros(len(s)), point.config, v, seat=lam * planner.task.lift_height, s=s, resample=self, duration=duration)
 
-    def at(self, s: np.ndarray) -> Trajectory:
-        """The motion sampled at ``s`` ``(n,)``."""
-        lam, T_tcp = self.poses(s)
-        q, v = self.planner.robot.ik_virtual(T_tcp @ self.planner.geometry.T_tcp_flange, self.point.config)
-        return self.trajectory(s, lam, T_tcp, q, v)
+    def __call__(self, s: np.ndarray) -> Trajectory:
+        """The motion sampled at ``s`` ``(n,)`` (a LIN trajectory's ``resample``)."""
+        return self.planner._solved([self], [s])[0]
+
+
+def refined_together(motions: list[Trajectory], parts: list[np.ndarray]) -> list[Trajectory]:
+    """:meth:`Trajectory.refined` of each of ``motions`` by its ``parts``, the LIN motions of one
+    planner solved in one call of the IK (on a few poses its cost is mostly the call's); each
+    comes out as it would alone."""
+    out = list(motions)
+    lins: dict[int, list[int]] = {}  # by planner
+    for k, (t, p) in enumerate(zip(motions, parts)):
+        if np.max(p, initial=1) <= 1:
+            continue
+        if isinstance(t.resample, _Lin):
+            lins.setdefault(id(t.resample.planner), []).append(k)
+        else:
+            out[k] = replace(t.resample(split(t.s, p)), start=t.start)
+    for group in lins.values():
+        paths = [motions[k].resample for k in group]
+        for k, t in zip(group, paths[0].planner._solved(paths, [split(motions[k].s, parts[k]) for k in group])):
+            out[k] = replace(t, start=motions[k].start)
+    return out
 
 
 def ptp_limits(task: Task, robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

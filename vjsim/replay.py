@@ -34,6 +34,7 @@ import os
 import signal
 import sys
 from bisect import bisect_right
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -52,7 +53,7 @@ from .checks import (
     motion_checks,
     point_checks,
 )
-from .cycle import CyclePlanner, Trajectory
+from .cycle import CyclePlanner, Trajectory, refined_together
 from .errors import InputError
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
@@ -207,20 +208,12 @@ class Replayer:
         standing tube it comes within the margin of, anywhere between its samples
         (:meth:`vjsim.scene.CellModel.tubes_near` at each body's margin plus its stride).
 
-        The motions with the tube held and those without are first posed and bounded together,
-        each set in one call (on a point's short motions the calls' overhead is most of the
-        cost; every sample's poses and every step's travel come out as they would alone); a
-        motion whose first sampling is too coarse is then refined alone."""
+        The motions are posed and bounded together (:meth:`_groups`); a motion whose first
+        sampling is too coarse is then refined alone."""
         out: list[tuple[Trajectory, np.ndarray, np.ndarray]] = [None] * len(motions)  # type: ignore[list-item]
         bodies = len(self.cell.chain) + 1
-        for holding in (False, True):
-            group = [k for k, t in enumerate(motions) if t.holding == holding]
-            if not group:
-                continue
+        for group, (pos, rot), travel, starts in self._groups(motions):
             ts = [motions[k] for k in group]
-            starts = np.cumsum([0] + [len(t.q) for t in ts])
-            pos, rot = self.cell.motion_poses(*(np.concatenate([getattr(t, name) for t in ts]) for name in ("q", "opening", "T_tcp")), holding)
-            travel = self.travel(pos, rot)
             within = np.concatenate([np.broadcast_to(self._within(t.kind), (len(t.q), bodies)) for t in ts])
             nears = self.cell.tubes_near(pos, rot, within, starts=starts)
             for k, t, a, b, near in zip(group, ts, starts[:-1], starts[1:], nears):
@@ -228,6 +221,33 @@ class Replayer:
                 if resampled is not t:  # refined: its own tubes
                     near = self.cell.tubes_near(*poses, within=self._within(t.kind))
                 out[k] = resampled, steps, near
+        return out
+
+    def _groups(self, motions: list[Trajectory]) -> Iterator[tuple[list[int], tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]]:
+        """The motions without the tube held, then those with it, each set posed
+        (:meth:`~vjsim.scene.CellModel.motion_poses`) and bounded (:meth:`travel`) in one call (on
+        a point's short motions the calls' overhead is most of the cost; every sample's poses and
+        every step's travel come out as they would alone): per set the indices of its motions,
+        the poses and travel of all their samples in turn, and where each motion starts ``(M + 1,)``."""
+        for holding in (False, True):
+            group = [k for k, t in enumerate(motions) if t.holding == holding]
+            if not group:
+                continue
+            ts = [motions[k] for k in group]
+            poses = self.cell.motion_poses(*(np.concatenate([getattr(t, name) for t in ts]) for name in ("q", "opening", "T_tcp")), holding)
+            yield group, poses, self.travel(*poses), np.cumsum([0] + [len(t.q) for t in ts])
+
+    def _refined(self, motions: list[Trajectory], parts: list[np.ndarray]) -> list[tuple[Trajectory, np.ndarray]]:
+        """Each of ``motions`` with its steps split into ``parts`` ``(n − 1,)``
+        (:func:`~vjsim.cycle.refined_together`: the LIN motions' IK in one call), posed and
+        bounded together (:meth:`_groups`), then refined alone where its kind's sampling asks;
+        with each its travel ``(n − 1, S)`` [m]."""
+        refined = refined_together(motions, parts)
+        out: list[tuple[Trajectory, np.ndarray]] = [None] * len(motions)  # type: ignore[list-item]
+        for group, (pos, rot), travel, starts in self._groups(refined):
+            for k, a, b in zip(group, starts[:-1], starts[1:]):
+                t, _, steps = self._resampled(refined[k], posed=((pos[a:b], rot[a:b]), travel[a : b - 1]))
+                out[k] = t, steps
         return out
 
     def _within(self, kind: str) -> np.ndarray:
@@ -238,13 +258,10 @@ class Replayer:
         bodies = len(self.cell.chain) + 1
         return look.slot_margin[:bodies] + look.slot_stride[:bodies]
 
-    def _resampled(self, t: Trajectory, parts: np.ndarray | None = None, posed: tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
-        """``t`` with its steps split into ``parts`` ``(n − 1,)`` (if given), then refined until no
-        slot travels more than its kind's ``sampling`` in a step, nor does a step last longer than
-        :data:`JOINT_SAMPLE`; its :meth:`~vjsim.scene.CellModel.motion_poses` and :meth:`travel`
-        (``posed``: both, already worked out for ``t`` as given)."""
-        if parts is not None:
-            t = t.refined(parts)
+    def _resampled(self, t: Trajectory, posed: tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
+        """``t`` refined until no slot travels more than its kind's ``sampling`` in a step, nor does
+        a step last longer than :data:`JOINT_SAMPLE`; its :meth:`~vjsim.scene.CellModel.motion_poses`
+        and :meth:`travel` (``posed``: both, already worked out for ``t`` as given)."""
         sampling = self._look(t.kind).sampling
         for attempt in range(MAX_REFINE + 1):
             if attempt == 0 and posed is not None:
@@ -275,10 +292,13 @@ class Replayer:
         pairs[:, tool] = self.cell.relative_travel(pos, rot, self.pairs[tool])
         return np.concatenate([travel, pairs], axis=1)
 
-    def place_tubes(self, near: np.ndarray) -> None:
-        """Fill the tube slots with the standing tubes of ``near`` ``(P,)`` bool (the pool grows where
-        they do not fit); the other slots wait below the cell."""
-        tubes = np.flatnonzero(near & self.standing)
+    def standing_near(self, near: np.ndarray) -> np.ndarray:
+        """The grid points ``(k,)`` of the tubes that stand now among ``near`` ``(P,)`` bool."""
+        return np.flatnonzero(near & self.standing)
+
+    def place_tubes(self, tubes: np.ndarray) -> None:
+        """Fill the tube slots with the standing tubes of grid points ``tubes`` ``(k,)`` (the pool
+        grows where they do not fit); the other slots wait below the cell."""
         if len(tubes) > len(self.slot_tube):
             self._adopt(self.cell.with_pool(max(2 * len(self.slot_tube), len(tubes))))
         cell, n = self.cell, len(tubes)
@@ -291,18 +311,39 @@ class Replayer:
         self.model.body_contype[cell.slot_bodies[n:]] = self.model.body_conaffinity[cell.slot_bodies[n:]] = 0
 
     def measure(self, t: Trajectory, travel: np.ndarray, near: np.ndarray) -> MotionRecord:
-        """Pose samples of ``t`` in MuJoCo, with the standing tubes ``near`` it in the tube slots,
-        until consecutive measured samples are close enough for their distances (:meth:`_limits`),
-        refining ``t`` where they are not; the TCP and the pairs within the clearance there."""
-        self.place_tubes(near)
-        measured: dict[float, Sample] = {}  # by the sample's fraction s of the motion (refining keeps the samples it has)
+        """:meth:`measure_together` of one motion and its :meth:`sampled` (the standing tubes ``near`` it now)."""
+        return self.measure_together([(t, travel, self.standing_near(near))])[0]
+
+    def measure_together(self, motions: list[tuple[Trajectory, np.ndarray, np.ndarray]]) -> list[MotionRecord]:
+        """Pose samples of each motion ``(t, travel, tubes)`` in MuJoCo, with its standing tubes
+        ``tubes`` (:meth:`standing_near`) in the tube slots, until consecutive measured samples are
+        close enough for their distances (:meth:`_limits`); where they are not, the motions are
+        refined together (:meth:`_refined`) and walked again, keeping the samples they have. The
+        TCP and the pairs within the clearance at each motion's samples."""
+        ts, travels = [t for t, _, _ in motions], [travel for _, travel, _ in motions]
+        measured: list[dict[float, Sample]] = [{} for _ in motions]  # each motion's by the sample's fraction s
+        chosen: list[list[int]] = [[] for _ in motions]
+        pending = list(range(len(motions)))
         for attempt in range(MAX_REFINE + 1):
-            chosen, parts = self._walk(t, travel, measured)
-            if parts.max(initial=1) <= 1 or attempt == MAX_REFINE:
+            split: dict[int, np.ndarray] = {}
+            for k in pending:
+                t, travel = ts[k], travels[k]
+                self.look(t.kind)
+                self.place_tubes(motions[k][2])
+                chosen[k], parts = self._walk(t, travel, measured[k])
+                if parts.max(initial=1) > 1 and attempt < MAX_REFINE:
+                    last = attempt == MAX_REFINE - 1  # the last refinement: to the step, as if no distance were known
+                    more = np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int) if last else SPLIT_AHEAD * parts
+                    split[k] = np.where(parts > 1, np.maximum(more, 1), 1)
+            if not split:
                 break
-            last = attempt == MAX_REFINE - 1  # the last refinement: to the step, as if no distance were known
-            split = np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int) if last else SPLIT_AHEAD * parts
-            t, _, travel = self._resampled(t, np.where(parts > 1, np.maximum(split, 1), 1))
+            for k, (t, travel) in zip(split, self._refined([ts[k] for k in split], list(split.values()))):
+                ts[k], travels[k] = t, travel
+            pending = list(split)
+        return [self._record(t, travel, found, steps) for t, travel, found, steps in zip(ts, travels, measured, chosen)]
+
+    def _record(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample], chosen: list[int]) -> MotionRecord:
+        """The record of ``t``'s samples ``chosen`` (indices), as ``measured``."""
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
         for i, sample in zip(chosen, samples):
@@ -440,10 +481,13 @@ class Replayer:
 
     def check(self, trajectory: Trajectory, report: PointReport, sampled: tuple[Trajectory, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Measure a trajectory (:meth:`measure`; ``sampled``: its :meth:`sampled`, where the caller
-        has it), run every motion check and record its summary (the samples measured in MuJoCo and
-        the longest travel between two); returns its last joint values."""
-        self.look(trajectory.kind)
-        record = self.measure(*(sampled or self.sampled([trajectory])[0]))
+        has it) and judge it (:meth:`judge`); returns its last joint values."""
+        self.judge(self.measure(*(sampled or self.sampled([trajectory])[0])), report)
+        return trajectory.q[-1]
+
+    def judge(self, record: MotionRecord, report: PointReport) -> None:
+        """Run every motion check on a measured motion and record its summary in ``report`` (the
+        samples measured in MuJoCo and the longest travel between two)."""
         t = record.trajectory
         known = len(report.failures)
         for entry in motion_checks():
@@ -453,7 +497,6 @@ class Replayer:
         n = len(record.measured)
         report.steps += n
         report.motions.append(MotionSummary(t.motion, n, float(record.displacement.max(initial=0.0)), t.start, t.duration))
-        return trajectory.q[-1]
 
     def restore_tubes(self) -> None:
         """Every tube standing again (a cell replays several ranges of points in turn)."""
@@ -472,14 +515,19 @@ class Replayer:
         done = 0
         for batch, cycles in self.planner.batches(indices, points, q):
             q = cycles[-1].motions[-1].q[-1]
-            sampled = iter(self.sampled([motion for cycle in cycles for motion in cycle.motions]))
+            sampled = self.sampled([motion for cycle in cycles for motion in cycle.motions])
+            tubes = []
+            for i, cycle in zip(batch, cycles):  # each motion's standing tubes, as the cycles grip them in turn
+                for motion, (_, _, near) in zip(cycle.motions, sampled[len(tubes) :]):
+                    if motion.motion == "grip":
+                        self.hold(i)
+                    tubes.append(self.standing_near(near))
+            records = iter(self.measure_together([(t, travel, standing) for (t, travel, _), standing in zip(sampled, tubes)]))
             for i, cycle, report in zip(batch, cycles, reports[done:]):
                 for entry in point_checks():
                     entry.run(points[i], cycle, report)
-                for motion in cycle.motions:
-                    if motion.motion == "grip":
-                        self.hold(i)
-                    self.check(motion, report, next(sampled))
+                for _ in cycle.motions:
+                    self.judge(next(records), report)
             done += len(batch)
         return q
 
