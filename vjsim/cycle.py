@@ -39,7 +39,10 @@ from .program import ProgramPoint
 from .robots import Robot
 from .task import JERK_TIME, Task
 
-PLAN_TOGETHER = 4  # admissible points planned in one call (CyclePlanner.plan_points): their lifts and descents in one IK call, ~330 us a call and ~1 us a pose
+# admissible points planned in one call (CyclePlanner.plan_points): their lifts and descents in one IK call
+# (~330 us a call and ~1 us a pose), and the replay samples and refines their motions together
+# (8 measured 3-5 % faster than 4 at 100 x 100, 16 slower: larger arrays)
+PLAN_TOGETHER = 8
 
 
 @dataclass
