@@ -68,6 +68,9 @@ MIN_CHUNK = 10  # at least this many: a range starts by planning the previous po
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
 UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
+# a pool too small grows to a quarter more slots than the motion needs, in steps of this many: every
+# slot, used or not, costs MuJoCo's kinematics ~45 ns a sample (doubling left 256 slots where ~100 were used)
+POOL_STEP = 16
 MAX_REFINE = 8  # refinements of one motion's sampling before its largest step is reported as it is
 # a step too long for its distances is split into this many times the parts they ask for: the new samples,
 # nearer where a body comes close, would ask again, and each round plans and poses the whole motion anew
@@ -300,7 +303,7 @@ class Replayer:
         """Fill the tube slots with the standing tubes of grid points ``tubes`` ``(k,)`` (the pool
         grows where they do not fit); the other slots wait below the cell."""
         if len(tubes) > len(self.slot_tube):
-            self._adopt(self.cell.with_pool(max(2 * len(self.slot_tube), len(tubes))))
+            self._adopt(self.cell.with_pool(POOL_STEP * -(-(len(tubes) + len(tubes) // 4) // POOL_STEP)))
         cell, n = self.cell, len(tubes)
         self.slot_tube[:] = -1
         self.slot_tube[:n] = tubes
