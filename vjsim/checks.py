@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cycle import PointCycle, Trajectory
-from .geometry import rotation_angle_between
+from .geometry import norm3, rotation_angle_between
 from .lift import MAX_TURN
 from .program import ProgramPoint
 from .robots import Robot
@@ -287,8 +287,7 @@ def _proximity(record: MotionRecord, report: PointReport, deep: bool) -> None:
 @check("tcp_error", "the model's TCP site on the commanded pose at every sample measured (the MuJoCo model agrees with the kinematics)")
 def tcp_error(record: MotionRecord, report: PointReport) -> None:
     t, at = record.trajectory, record.measured
-    d = record.tcp_pos - t.T_tcp[at, :3, 3]
-    dp = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])  # (np.linalg.norm over the short last axis costs several times more)
+    dp = norm3(*(record.tcp_pos - t.T_tcp[at, :3, 3]).T)
     dr = rotation_angle_between(record.tcp_rot, t.T_tcp[at, :3, :3])
     reachable = np.ones(len(dp), dtype=bool) if t.v is None else t.v[at] == 0.0  # the rest is out_of_reach's
     off = np.flatnonzero(((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE)) & reachable)

@@ -77,6 +77,12 @@ def matrix_to_abc(R: np.ndarray) -> np.ndarray:
     return flat.reshape(R.shape[:-2] + (3,))
 
 
+def norm3(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """√(x² + y² + z²) of a vector's three components (any shape): the same bits as
+    ``np.linalg.norm`` over a last axis of 3, several times cheaper than that short reduction."""
+    return np.sqrt(x * x + y * y + z * z)
+
+
 def rotation_angle_between(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     """Angle [rad] of the relative rotation Raᵀ·Rb, shapes ``(..., 3, 3)`` → ``(...)``.
 
@@ -85,4 +91,4 @@ def rotation_angle_between(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     D = np.einsum("...ji,...jk->...ik", Ra, Rb)
     x, y, z = D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]
     trace = D[..., 0, 0] + D[..., 1, 1] + D[..., 2, 2]
-    return np.arctan2(0.5 * np.sqrt(x * x + y * y + z * z), 0.5 * (trace - 1.0))
+    return np.arctan2(0.5 * norm3(x, y, z), 0.5 * (trace - 1.0))

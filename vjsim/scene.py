@@ -51,6 +51,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import InputError
+from .geometry import norm3
 from .mjcf import BODIES, mounting_height, robot_spec
 from .robots import Robot
 from .task import Task
@@ -435,14 +436,14 @@ def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.nd
     trace = Q[..., 0, 0] + Q[..., 1, 1] + Q[..., 2, 2]
     chord = np.sqrt(np.maximum(3.0 - trace, 0.0))  # 2 sin(θ/2) = √(2 − 2 cos θ), and tr Q = 1 + 2 cos θ
     w = (Q[..., 2, 1] - Q[..., 1, 2], Q[..., 0, 2] - Q[..., 2, 0], Q[..., 1, 0] - Q[..., 0, 1])  # 2 sin θ · u, each (n − 1, K)
-    norm = np.maximum(np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]), 1e-300)
+    norm = np.maximum(norm3(*w), 1e-300)
     along = np.matmul(corners, np.stack([(c / norm).T for c in w], axis=1))  # (K, m, n − 1): p·u, one product per body
     square = np.sum(corners * corners, axis=-1)  # (K, m)
     along *= along
     across = np.subtract(square[..., None], along, out=along).max(axis=1, initial=0.0).T  # |p⊥|² at the farthest corner
     across = np.sqrt(np.maximum(np.where(trace > 1.0, across, square.max(axis=-1, initial=0.0)), 0.0))  # cos θ = (tr Q − 1)/2 > 0
     step = np.diff(pos, axis=0)
-    return np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1] + step[..., 2] * step[..., 2]) + chord * across
+    return norm3(step[..., 0], step[..., 1], step[..., 2]) + chord * across
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
