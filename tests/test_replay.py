@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from cells import kr6_cell
 
+from vjsim.glide import NORMAL_SLACK
 from vjsim.lift import LiftGeometry
 from vjsim.pipeline import build_program, optimize_task
 from vjsim.replay import LOOKAHEAD, LOOKAHEAD_ARM, Replayer, _replay_points, replay_cell, replay_program
@@ -63,11 +64,13 @@ def test_clean_program_passes_with_measured_samples_at_most_two_strides_apart(cl
 def test_every_slot_keeps_its_distance_between_measured_samples(clean):
     """Between two consecutive measured samples every slot (a moving body against what stands still,
     or a pair of moving bodies) travels no farther than its distances at both ends allow — measured
-    afresh in MuJoCo here — or no body point moves more than the step; and the tool's slots, short-sighted
-    among the tubes, travel less than the arm's."""
+    afresh in MuJoCo here — or no body point moves more than the step; in a glide (the descent and the
+    lift) the gliding bodies' pairs with what stands still keep the reserve by their separating
+    planes instead (checked on a fine grid of the way, not by the walk's own arithmetic); and the
+    tool's slots, short-sighted among the tubes, travel less than the arm's."""
     replayer = _replayer(CELL, lookahead=True)
     tool = replayer.cell.tool
-    q = KR6.home
+    q, glides, farther = KR6.home, 0, 0
     for i, point in enumerate(clean.points[:2]):
         for motion in replayer.planner.plan_point(i, point, q).motions:
             if motion.motion == "grip":
@@ -75,15 +78,80 @@ def test_every_slot_keeps_its_distance_between_measured_samples(clean):
             replayer.look(motion.kind)
             record = replayer.measure(*replayer.sampled([motion])[0])
             t, k = record.trajectory, record.measured
-            travel = replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding))
-            cum = np.vstack([np.zeros(travel.shape[1]), np.cumsum(travel, axis=0)])
+            steps = replayer.steps(t)
+            cum = np.vstack([np.zeros(steps.travel.shape[1]), np.cumsum(steps.travel, axis=0)])
+            replayer.gliding = steps.glide  # (the samples' separating planes, as the walk reads them)
             samples = [replayer._sample(t, j) for j in k]
+            gliding = sorted(replayer.gliders) if steps.glide is not None else []
+            glides += bool(gliding)
             for (a, b), (x, y) in zip(zip(k[:-1], k[1:]), zip(samples[:-1], samples[1:])):
                 span = cum[b] - cum[a]
                 gap = np.array([x.near.get(s, m) + y.near.get(s, m) for s, m in enumerate(replayer._look(motion.kind).slot_margin)]) - 2 * replayer.reserve
-                assert np.all(span <= gap * (1 + 1e-9)) or span[: len(tool)].max() <= replayer.step * (1 + 1e-9), (motion.motion, a, b)
+                if span[: len(tool)].max() <= replayer.step * (1 + 1e-9):
+                    continue
+                kept = span <= gap * (1 + 1e-9)
+                farther += not kept[gliding].all()
+                kept[gliding] = True
+                assert kept.all() and (not gliding or _planes_keep(replayer, steps.glide, x, y, a, b)), (motion.motion, a, b)
             assert replayer.stride[tool] == pytest.approx(replayer.step + LOOKAHEAD[motion.kind]) and replayer.stride[~tool] == pytest.approx(replayer.step + LOOKAHEAD_ARM)
             q = motion.q[-1]
+    assert glides == 4 and farther > 0  # every descent and lift glides, and the planes let some hops go farther than the travel bound
+
+
+def _planes_keep(replayer, glide, x, y, a, b) -> bool:
+    """Whether every gliding pair reported at sample ``a`` (``x``) or ``b`` (``y``) keeps the
+    reserve plus twice the glide's slack at each of 2001 points of the way between, as the larger of
+    the two ends' separating planes bounds it (a pair not reported at an end: its margin there, at a
+    slope of one)."""
+    width = glide.sigma[b] - glide.sigma[a]
+    way = np.linspace(0.0, width, 2001)
+    for key in x.planes.keys() | y.planes.keys():
+        body = (x.planes.get(key) or y.planes.get(key))[2]
+        margin, sway = replayer.margins[body], glide.sway[body]
+        d_a, slope_a = x.planes.get(key, (margin, -1.0))[:2]
+        d_b, slope_b = y.planes.get(key, (margin, 1.0))[:2]
+        lower = np.maximum(d_a + (slope_a - sway) * way, d_b - (slope_b + sway) * (width - way))
+        if lower.min() < replayer.reserve + 2 * glide.slack - 1e-12:
+            return False
+    return True
+
+
+def test_separating_planes_bound_a_glides_distances():
+    """MuJoCo's contact normals separate convex pairs: in descents and lifts among 12 mm tubes at
+    16 mm pitch, each gliding body's distance to each still geom at every sample (mj_geomDistance,
+    afresh) is at least what the body's separating plane at any other sample predicts along the
+    glide, less its sway (its turn about the tool axis) — with the normals' error within a tenth of
+    :data:`~vjsim.glide.NORMAL_SLACK`; and the planes predict far more than the travel bound does."""
+    program = _program(TIGHT, "tight.toml").program
+    replayer = _replayer(TIGHT, lookahead=True)
+    m, d = replayer.model, replayer.data
+    worst, beyond, checked = -np.inf, 0, 0
+    lins = [(i, lin) for i in (4, 7) for lin in replayer.planner.plan_point(i, program.points[i], program.points[i - 1].q[-1]).motions if lin.kind == "LIN"]
+    for index, motion in lins:
+        if motion.holding:  # (the middle point among eight neighbours; the next turns the tool by 50°)
+            replayer.hold(index)
+        replayer.look(motion.kind)
+        t, steps, near = replayer.sampled([motion])[0]
+        replayer.place_tubes(replayer.standing_near(near))
+        glide = replayer.gliding = steps.glide
+        assert glide is not None and glide.slack < 1e-12, motion.motion
+        samples = [replayer._sample(t, j) for j in range(len(t.q))]
+        planes = [(a, key, plane) for a, sample in enumerate(samples) for key, plane in sample.planes.items() if plane[0] > 0]
+        bodies, fingers = {body for _, _, (_, _, body) in planes}, set(np.flatnonzero(replayer.cell.tool)[1:-1].tolist())
+        assert bodies & fingers and (len(replayer.cell.chain) in bodies) == motion.holding, (motion.motion, bodies)  # the fingers, and the held tube
+        for b in range(len(t.q)):
+            replayer._sample(t, b)  # MuJoCo posed at sample b
+            for a, (g1, g2), (dist, slope, body) in planes:
+                way = glide.sigma[b] - glide.sigma[a]
+                if way == 0.0:
+                    continue
+                actual = mujoco.mj_geomDistance(m, d, g1, g2, 1.0, None)
+                turned = (glide.sway[body] - NORMAL_SLACK) * abs(way)
+                worst = max(worst, (dist + slope * way - turned - actual) / abs(way))
+                beyond += dist + slope * way - turned > dist - abs(way) + 1e-3  # the plane predicts a millimetre more than the travel bound
+                checked += 1
+    assert checked > 10_000 and beyond > checked / 4, (checked, beyond)
+    assert worst <= NORMAL_SLACK / 10, worst
 
 
 def test_joint_pushed_past_a_limit(clean):
@@ -400,8 +468,8 @@ def test_joint_checks_read_a_sample_every_interpolation_cycle(clean):
     replayer = _replayer(CELL, lookahead=True)
     for motion in replayer.planner.plan_point(0, clean.points[0], KR6.home).motions:
         replayer.look(motion.kind)
-        t, travel, _ = replayer.sampled([motion])[0]
-        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(travel <= replayer._look(motion.kind).sampling * (1 + 1e-9)), motion.motion
+        t, steps, _ = replayer.sampled([motion])[0]
+        assert t.dt.max() <= JOINT_SAMPLE * (1 + 1e-9) and np.all(steps.travel <= replayer._look(motion.kind).sampling * (1 + 1e-9)), motion.motion
 
 
 def test_motions_sampled_together_are_sampled_as_alone(clean):
@@ -415,9 +483,11 @@ def test_motions_sampled_together_are_sampled_as_alone(clean):
     assert {m.holding for m in motions} == {False, True} and {m.kind for m in motions} == {"PTP", "LIN", "GRIPPER"}
     together = replayer.sampled(motions)
     assert any(near.any() for _, _, near in together)
-    for motion, (t, travel, near) in zip(motions, together):
-        alone, travel_alone, near_alone = replayer.sampled([motion])[0]
-        assert np.array_equal(t.q, alone.q) and np.array_equal(travel, travel_alone) and np.array_equal(near, near_alone), motion.motion
+    assert {t.kind for t, steps, _ in together if steps.glide is not None} == {"LIN"}
+    for motion, (t, steps, near) in zip(motions, together):
+        alone, steps_alone, near_alone = replayer.sampled([motion])[0]
+        assert np.array_equal(t.q, alone.q) and np.array_equal(steps.travel, steps_alone.travel) and np.array_equal(near, near_alone), motion.motion
+        assert (steps.glide is None) == (steps_alone.glide is None) and (steps.glide is None or steps.glide.sigma == steps_alone.glide.sigma), motion.motion
 
 
 def test_motions_measured_together_are_measured_as_alone(clean):
@@ -435,12 +505,12 @@ def test_motions_measured_together_are_measured_as_alone(clean):
             replayer.hold(i)
         tubes.append(replayer.standing_near(near))
         coarse = dataclasses.replace(t.resample(np.union1d(t.s[::6], [1.0])), start=t.start)  # too coarse where bodies come close: refined
-        sampled.append((coarse, replayer.travel(*replayer.cell.motion_poses(coarse.q, coarse.opening, coarse.T_tcp, coarse.holding)), near))
-    together = replayer.measure_together([(t, travel, standing) for (t, travel, _), standing in zip(sampled, tubes)])
+        sampled.append((coarse, replayer.steps(coarse), near))
+    together = replayer.measure_together([(t, steps, standing) for (t, steps, _), standing in zip(sampled, tubes)])
     refined = [k for k, (record, (t, _, _)) in enumerate(zip(together, sampled)) if len(record.trajectory.s) > len(t.s)]
     assert len([k for k in refined if motions[k].kind == "LIN"]) >= 2 and len({motions[k].kind for k in refined}) >= 2  # LIN motions refined in one IK call, and other kinds
-    for k, ((t, travel, _), standing, record) in enumerate(zip(sampled, tubes, together)):
-        alone = replayer.measure_together([(t, travel, standing)])[0]
+    for k, ((t, steps, _), standing, record) in enumerate(zip(sampled, tubes, together)):
+        alone = replayer.measure_together([(t, steps, standing)])[0]
         assert np.array_equal(record.trajectory.s, alone.trajectory.s) and np.array_equal(record.trajectory.q, alone.trajectory.q), k
         assert np.array_equal(record.measured, alone.measured) and np.array_equal(record.displacement, alone.displacement), k
         assert record.proximity.distance == alone.proximity.distance and np.array_equal(record.tcp_pos, alone.tcp_pos), k
@@ -460,7 +530,8 @@ def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
         return dataclasses.replace(t, q=q, resample=jumping)
 
     replayer.look("PTP")
-    t, travel, _ = replayer.sampled([jumping(approach.s)])[0]
+    t, steps, _ = replayer.sampled([jumping(approach.s)])[0]
+    travel = steps.travel
     assert len(t.q) > len(approach.q) and travel.shape == (len(t.q) - 1, len(replayer._look("PTP").sampling))
     assert np.allclose(travel, replayer.travel(*replayer.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)))
     assert (travel > replayer._look("PTP").sampling).any(axis=1).sum() == 1  # the jump, and only the jump, left as it is

@@ -26,6 +26,15 @@ is a failure, or the held tube is still seated); with the defaults, clearance = 
 reserve is 0: nothing touches in between. Without a lookahead (a cell whose margin is the
 clearance) every sample is measured, at most a step apart: the same guarantee, at many more
 samples. :func:`replay_program` refuses a clearance below the step.
+
+In a glide (a lift or a descent: the tool slides along the lift's line turning about its own axis,
+:mod:`vjsim.glide`) a gliding body's pairs with what stands still are bounded by the separating
+planes MuJoCo reports with them instead: at the way σ past a sample a, a pair keeps at least
+d_a + (n_a·ê − sway)(σ − σ_a), and short of b at least d_b − (n_b·ê + sway)(σ_b − σ) (a pair not
+reported at an end: its margin there, at a slope of one). A tube the tool slides past keeps its
+distance (n·ê ≈ 0) however far the hop, so there the hops are as long as the margins allow, where
+the travel bound would have them shorter than twice the gap. The pairs that MuJoCo reports at
+neither end are held by the two strides as before.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import sys
 from bisect import bisect_right
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from itertools import repeat
 from typing import NamedTuple
 
 import mujoco
@@ -55,6 +65,7 @@ from .checks import (
 )
 from .cycle import CyclePlanner, Trajectory, refined_together
 from .errors import InputError
+from .glide import Glide, extent, glide_of
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
 from .robots import Robot
@@ -68,6 +79,7 @@ MIN_CHUNK = 10  # at least this many: a range starts by planning the previous po
 POINTS_PER_WORKER = 100  # fewer admissible points per process than this are not worth a process start (~1 s)
 JOINT_SAMPLE = 0.012  # [s] the longest time between two samples that the joint checks read: a controller's interpolation cycle (KUKA's IPO)
 UNPAIRED = -2  # the slot of two moving bodies that MuJoCo never collides
+GLIDE_ROW = -1  # the walk's row of a glide's way, where its limits are kept with the slots'
 # a pool too small grows to a quarter more slots than the motion needs, in steps of this many: every
 # slot, used or not, costs MuJoCo's kinematics ~45 ns a sample (doubling left 256 slots where ~100 were used)
 POOL_STEP = 16
@@ -78,11 +90,16 @@ MAX_REFINE = 8  # refinements of one motion's sampling before its largest step i
 SPLIT_AHEAD = 2
 # [m] by motion kind, how much farther than the clearance MuJoCo's margin sees for the bodies that go
 # down among the tubes (the gripper and the held tube, :attr:`~vjsim.scene.CellModel.tool`): their stride,
-# what they travel between two samples of a trajectory, is the step plus this. Far in free space (PTP); short among the tubes
-# (LIN, gripper), where every tube within the margin is a pair for MuJoCo's narrow phase, and the
-# distances are short anyway.
-LOOKAHEAD = {"PTP": 8e-3, "LIN": 2e-3, "GRIPPER": 2e-3}
-LOOKAHEAD_ARM = 8e-3  # [m] the same for the arm's links, in every motion: they keep clear of the tubes, so a far margin costs few pairs
+# what they travel between two samples of a trajectory, is the step plus this. Far in free space (PTP); nearer
+# among the tubes, where every tube within the margin is a pair for MuJoCo's narrow phase: in a glide (LIN)
+# the separating planes let the tool pass its neighbours at their distance, so its samples are as far
+# apart as the lookahead allows (at 100 x 100, 41 samples a point; 4 mm 48, 6 mm 38, all as fast within
+# 6 %; with the travel bound, 2 mm took 105); the fingers (gripper) move a fraction of a millimetre.
+LOOKAHEAD = {"PTP": 8e-3, "LIN": 5e-3, "GRIPPER": 2e-3}
+# [m] the same for the arm's links, in every motion: they keep clear of the tubes, so a far margin costs few
+# pairs; the pairs of a link with the tool, whose travels add up, bound a glide's samples where the tool's
+# margin no longer does (12 mm: 41 samples a point at 100 x 100, 8 mm 55, 16 mm 39 and no faster)
+LOOKAHEAD_ARM = 12e-3
 
 
 @dataclass
@@ -100,6 +117,14 @@ class Replay:
     @property
     def passed(self) -> bool:
         return all(p.passed for p in self.points)
+
+
+class Steps(NamedTuple):
+    """A sampled motion's steps: each slot's travel per step ``(n − 1, S)`` [m]
+    (:meth:`Replayer.travel`), and the motion as a glide (:func:`~vjsim.glide.glide_of`; None when it is none)."""
+
+    travel: np.ndarray
+    glide: Glide | None
 
 
 class Look(NamedTuple):
@@ -121,13 +146,16 @@ class Sample:
     the clearance with their distances [m], the nearest distance [m] of each *slot* that MuJoCo
     reported a pair of (:meth:`Replayer.look`: a moving body to anything that stands still, or two
     moving bodies; the others keep at least their margin); ``seated``: the held tube still on (or
-    just above) the floor it stood on (that pair is let be)."""
+    just above) the floor it stood on (that pair is let be); in a glide, ``planes``: by pair of
+    geoms (a gliding body's, one that stands still) its distance [m], its separating plane's slope
+    along the glide (n·ê, the normal from the still geom) and the body (:mod:`vjsim.glide`)."""
 
     tcp_pos: np.ndarray
     tcp_rot: np.ndarray
     close: list[tuple[tuple[str, str], float]]
     near: dict[int, float]
     seated: bool
+    planes: dict[tuple[int, int], tuple[float, float, int]] = field(default_factory=dict)
 
 
 class Replayer:
@@ -196,6 +224,9 @@ class Replayer:
         self.slot_of, self.mover_of = slot.tolist(), (self.mover + 1).tolist()  # (plain Python: read per contact)
         self.every = cell.margin <= cell.clearance  # no lookahead: every sample measured, a step apart
         self.tool_pairs = np.flatnonzero(cell.tool[self.pairs].all(axis=1))  # (the fingers)
+        self.tool_root = int(np.argmax(cell.tool))  # (the gripper: the fingers hang on it)
+        self.gliders = set(np.flatnonzero(cell.tool).tolist())  # the slots of the bodies that glide against what stands still
+        self.gliding: Glide | None = None  # the glide of the motion being walked
         self._looks: dict[str, Look] = {}
         self.look(self.kind)
         self.carried = {int(g) for g in cell.carried_geoms}
@@ -205,15 +236,15 @@ class Replayer:
         self.data.mocap_pos[cell.slot_mocap] = cell.slot_park
         self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
-    def sampled(self, motions: list[Trajectory]) -> list[tuple[Trajectory, np.ndarray, np.ndarray]]:
-        """Each of ``motions`` resampled (:meth:`_resampled`, by its kind's sampling), each slot's
-        travel per step ``(n − 1, S)`` [m] (:meth:`travel`), and the grid points ``(P,)`` whose
+    def sampled(self, motions: list[Trajectory]) -> list[tuple[Trajectory, Steps, np.ndarray]]:
+        """Each of ``motions`` resampled (:meth:`_resampled`, by its kind's sampling), its
+        :class:`Steps` (each slot's travel per step, its glide), and the grid points ``(P,)`` whose
         standing tube it comes within the margin of, anywhere between its samples
         (:meth:`vjsim.scene.CellModel.tubes_near` at each body's margin plus its stride).
 
         The motions are posed and bounded together (:meth:`_groups`); a motion whose first
         sampling is too coarse is then refined alone."""
-        out: list[tuple[Trajectory, np.ndarray, np.ndarray]] = [None] * len(motions)  # type: ignore[list-item]
+        out: list[tuple[Trajectory, Steps, np.ndarray]] = [None] * len(motions)  # type: ignore[list-item]
         bodies = len(self.cell.chain) + 1
         for group, (pos, rot), travel, starts in self._groups(motions):
             ts = [motions[k] for k in group]
@@ -240,13 +271,13 @@ class Replayer:
             poses = self.cell.motion_poses(*(np.concatenate([getattr(t, name) for t in ts]) for name in ("q", "opening", "T_tcp")), holding)
             yield group, poses, self.travel(*poses), np.cumsum([0] + [len(t.q) for t in ts])
 
-    def _refined(self, motions: list[Trajectory], parts: list[np.ndarray]) -> list[tuple[Trajectory, np.ndarray]]:
+    def _refined(self, motions: list[Trajectory], parts: list[np.ndarray]) -> list[tuple[Trajectory, Steps]]:
         """Each of ``motions`` with its steps split into ``parts`` ``(n − 1,)``
         (:func:`~vjsim.cycle.refined_together`: the LIN motions' IK in one call), posed and
         bounded together (:meth:`_groups`), then refined alone where its kind's sampling asks;
-        with each its travel ``(n − 1, S)`` [m]."""
+        with each its :class:`Steps`."""
         refined = refined_together(motions, parts)
-        out: list[tuple[Trajectory, np.ndarray]] = [None] * len(motions)  # type: ignore[list-item]
+        out: list[tuple[Trajectory, Steps]] = [None] * len(motions)  # type: ignore[list-item]
         for group, (pos, rot), travel, starts in self._groups(refined):
             for k, a, b in zip(group, starts[:-1], starts[1:]):
                 t, _, steps = self._resampled(refined[k], posed=((pos[a:b], rot[a:b]), travel[a : b - 1]))
@@ -261,10 +292,11 @@ class Replayer:
         bodies = len(self.cell.chain) + 1
         return look.slot_margin[:bodies] + look.slot_stride[:bodies]
 
-    def _resampled(self, t: Trajectory, posed: tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], np.ndarray]:
+    def _resampled(self, t: Trajectory, posed: tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray], Steps]:
         """``t`` refined until no slot travels more than its kind's ``sampling`` in a step, nor does
         a step last longer than :data:`JOINT_SAMPLE`; its :meth:`~vjsim.scene.CellModel.motion_poses`
-        and :meth:`travel` (``posed``: both, already worked out for ``t`` as given)."""
+        and its steps (:meth:`travel`, :meth:`glide`; ``posed``: the poses and travel, already worked
+        out for ``t`` as given)."""
         sampling = self._look(t.kind).sampling
         for attempt in range(MAX_REFINE + 1):
             if attempt == 0 and posed is not None:
@@ -278,7 +310,20 @@ class Replayer:
             if parts.max(initial=1) <= 1:
                 break
             t = t.refined(parts)
-        return t, poses, travel
+        return t, poses, Steps(travel, self.glide(t, poses))
+
+    def steps(self, t: Trajectory) -> Steps:
+        """The :class:`Steps` of ``t`` as it is sampled."""
+        poses = self.cell.motion_poses(t.q, t.opening, t.T_tcp, t.holding)
+        return Steps(self.travel(*poses), self.glide(t, poses))
+
+    def glide(self, t: Trajectory, poses: tuple[np.ndarray, np.ndarray]) -> Glide | None:
+        """A LIN motion with the fingers at one opening as a glide (:func:`~vjsim.glide.glide_of`,
+        from its :meth:`~vjsim.scene.CellModel.motion_poses` ``poses``); None for any other."""
+        if t.kind != "LIN" or np.ptp(t.opening) > 0.0:
+            return None
+        cell = self.cell
+        return glide_of(t.T_tcp, *poses, cell.corners, cell.tool, self.tool_root, len(cell.chain))
 
     def travel(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """Each slot's travel [m] ``(n − 1, S)`` between consecutive samples of
@@ -313,37 +358,37 @@ class Replayer:
         self.model.body_contype[cell.slot_bodies[:n]], self.model.body_conaffinity[cell.slot_bodies[:n]] = TUBES
         self.model.body_contype[cell.slot_bodies[n:]] = self.model.body_conaffinity[cell.slot_bodies[n:]] = 0
 
-    def measure(self, t: Trajectory, travel: np.ndarray, near: np.ndarray) -> MotionRecord:
+    def measure(self, t: Trajectory, steps: Steps, near: np.ndarray) -> MotionRecord:
         """:meth:`measure_together` of one motion and its :meth:`sampled` (the standing tubes ``near`` it now)."""
-        return self.measure_together([(t, travel, self.standing_near(near))])[0]
+        return self.measure_together([(t, steps, self.standing_near(near))])[0]
 
-    def measure_together(self, motions: list[tuple[Trajectory, np.ndarray, np.ndarray]]) -> list[MotionRecord]:
-        """Pose samples of each motion ``(t, travel, tubes)`` in MuJoCo, with its standing tubes
+    def measure_together(self, motions: list[tuple[Trajectory, Steps, np.ndarray]]) -> list[MotionRecord]:
+        """Pose samples of each motion ``(t, steps, tubes)`` in MuJoCo, with its standing tubes
         ``tubes`` (:meth:`standing_near`) in the tube slots, until consecutive measured samples are
         close enough for their distances (:meth:`_limits`); where they are not, the motions are
         refined together (:meth:`_refined`) and walked again, keeping the samples they have. The
         TCP and the pairs within the clearance at each motion's samples."""
-        ts, travels = [t for t, _, _ in motions], [travel for _, travel, _ in motions]
+        ts, steps = [t for t, _, _ in motions], [s for _, s, _ in motions]
         measured: list[dict[float, Sample]] = [{} for _ in motions]  # each motion's by the sample's fraction s
         chosen: list[list[int]] = [[] for _ in motions]
         pending = list(range(len(motions)))
         for attempt in range(MAX_REFINE + 1):
             split: dict[int, np.ndarray] = {}
             for k in pending:
-                t, travel = ts[k], travels[k]
+                t, travel = ts[k], steps[k].travel
                 self.look(t.kind)
                 self.place_tubes(motions[k][2])
-                chosen[k], parts = self._walk(t, travel, measured[k])
+                chosen[k], parts = self._walk(t, steps[k], measured[k])
                 if parts.max(initial=1) > 1 and attempt < MAX_REFINE:
                     last = attempt == MAX_REFINE - 1  # the last refinement: to the step, as if no distance were known
                     more = np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int) if last else SPLIT_AHEAD * parts
                     split[k] = np.where(parts > 1, np.maximum(more, 1), 1)
             if not split:
                 break
-            for k, (t, travel) in zip(split, self._refined([ts[k] for k in split], list(split.values()))):
-                ts[k], travels[k] = t, travel
+            for k, (t, refined) in zip(split, self._refined([ts[k] for k in split], list(split.values()))):
+                ts[k], steps[k] = t, refined
             pending = list(split)
-        return [self._record(t, travel, found, steps) for t, travel, found, steps in zip(ts, travels, measured, chosen)]
+        return [self._record(t, s.travel, found, picked) for t, s, found, picked in zip(ts, steps, measured, chosen)]
 
     def _record(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample], chosen: list[int]) -> MotionRecord:
         """The record of ``t``'s samples ``chosen`` (indices), as ``measured``."""
@@ -356,7 +401,7 @@ class Replayer:
         return MotionRecord(t, np.array([x.tcp_pos for x in samples]), np.array([x.tcp_rot for x in samples]).reshape(-1, 3, 3), proximity, self.clearance,
                             self.jnt_range, np.diff(cum[chosen]), self.robot, self.cell.task.motion, np.array(chosen))  # fmt: skip
 
-    def _walk(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
+    def _walk(self, t: Trajectory, steps: Steps, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
         """Measure samples of ``t`` from its first to its last, each as far on as the last one's
         distances allow (:meth:`_limits`; ``measured`` keeps them, by s), and shorter where the
         far end turns out closer; the samples measured in order, and how many parts each step
@@ -365,8 +410,11 @@ class Replayer:
 
         A hop may take every slot two of its strides (in strides: the largest over the slots of
         each slot's ``travel`` ``(n − 1, S)`` [m] over its stride), and each slot that MuJoCo
-        reported closer at either end only as far as its distances allow. Samples no body point
-        travels more than the step between (the bodies' slots) are always close enough."""
+        reported closer at either end only as far as its distances allow; in a glide, the gliding
+        bodies' pairs with what stands still only as far as their separating planes allow (in the
+        way along the glide). Samples no body point travels more than the step between (the bodies'
+        slots) are always close enough."""
+        travel, self.gliding = steps
         n, fractions = len(t.q), t.s.tolist()
         parts = np.ones(n - 1, dtype=int)
 
@@ -384,6 +432,8 @@ class Replayer:
         moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
         by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
         rows: dict[int, list[float]] = {}  # the rows that limits need, as lists (bisect and indexing on them cost a tenth of numpy's)
+        if self.gliding is not None:
+            rows[GLIDE_ROW] = self.gliding.sigma
 
         def row(slot: int) -> list[float]:
             if slot not in rows:
@@ -417,10 +467,10 @@ class Replayer:
         i, here, chosen = 0, at(0), [0]
         while i < n - 1:
             later = bisect_right(known, i)
-            j = min(farthest(i, self._limits(here, here)), n - 1, known[later] if later < len(known) else n - 1)
+            j = min(farthest(i, self._limits(here, here, i, i)), n - 1, known[later] if later < len(known) else n - 1)
             while True:
                 there = at(j)
-                limits = self._limits(here, there)
+                limits = self._limits(here, there, i, j)
                 worst = load(i, j, limits)
                 if worst <= 1 + 1e-9 or moved[j] - moved[i] <= step:
                     break
@@ -432,20 +482,35 @@ class Replayer:
             i, here = j, there
         return chosen, parts
 
-    def _limits(self, a: Sample, b: Sample) -> list[tuple[int, float]] | None:
-        """How far a hop between samples ``a`` and ``b`` may take the slots whose distances allow
-        less than the two strides it may take every slot (:meth:`_walk`): a pair with distances
-        d_a, d_b at the ends keeps (d_a + d_b − travel)/2, so the slot may travel d_a + d_b −
-        2·reserve [m] (a slot with no pair reported at either end: its margin at both, two
-        strides). Each such slot with that travel; None where the held tube is still seated
-        (then only the step)."""
+    def _limits(self, a: Sample, b: Sample, i: int, j: int) -> list[tuple[int, float]] | None:
+        """How far a hop between samples ``a`` and ``b`` (indices ``i``, ``j``; ``a`` is ``b``:
+        only a is known) may take the slots whose distances allow less than the two strides it may
+        take every slot (:meth:`_walk`): a pair with distances d_a, d_b at the ends keeps (d_a + d_b
+        − travel)/2, so the slot may travel d_a + d_b − 2·reserve [m] (a slot with no pair reported
+        at either end: its margin at both, two strides). Each such slot with that travel; in a
+        glide, instead of the gliding bodies' slots, the way the glide may go (:data:`GLIDE_ROW`)
+        before a pair of theirs with a still geom comes nearer than the reserve plus twice the
+        glide's slack (:func:`~vjsim.glide.extent`; :mod:`vjsim.glide`). None where the held tube
+        is still seated (then only the step)."""
         if a.seated or b.seated:
             return None
-        limits, margins, strides = [], self.margins, self.strides
+        limits, margins, strides, glide = [], self.margins, self.strides, self.gliding
+        gliders = self.gliders if glide is not None else ()
         for slot in a.near.keys() | b.near.keys():
+            if slot in gliders:
+                continue
             gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * self.reserve
             if gap < 2 * strides[slot]:
                 limits.append((slot, gap))
+        if glide is not None:
+            width = None if a is b else glide.sigma[j] - glide.sigma[i]
+            floor, reach = self.reserve + 2 * glide.slack, np.inf
+            for key in a.planes.keys() | b.planes.keys():
+                at_a, at_b = a.planes.get(key), b.planes.get(key)
+                body = (at_a or at_b)[2]
+                reach = min(reach, extent(at_a and at_a[:2], at_b and at_b[:2], glide.sway[body], margins[body], floor, width))
+            if reach < np.inf:
+                limits.append((GLIDE_ROW, reach))
         return limits
 
     def _sample(self, t: Trajectory, i: int) -> Sample:
@@ -464,8 +529,10 @@ class Replayer:
         sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], {}, seated)
         if d.ncon:
             contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
-            near, slot_of, mover_of, carried, floor = sample.near, self.slot_of, self.mover_of, self.carried, cell.floor_geom
-            for dist, (g1, g2) in zip(contacts.dist[: d.ncon].tolist(), contacts.geom[: d.ncon].tolist()):  # (a few: plain Python is quicker than numpy)
+            near, slot_of, mover_of, carried, floor, planes = sample.near, self.slot_of, self.mover_of, self.carried, cell.floor_geom, sample.planes
+            glide = self.gliding
+            gliders, slopes = (self.gliders, (contacts.frame[: d.ncon, :3] @ glide.direction).tolist()) if glide is not None else ((), repeat(0.0))
+            for dist, (g1, g2), slope in zip(contacts.dist[: d.ncon].tolist(), contacts.geom[: d.ncon].tolist(), slopes):  # (a few: plain Python is quicker than numpy)
                 if seated and floor in (g1, g2) and (g1 in carried or g2 in carried):
                     continue  # the gripped tube still standing on (or just above) the floor it stood on
                 slot = slot_of[mover_of[g1]][mover_of[g2]]
@@ -473,6 +540,8 @@ class Replayer:
                     raise RuntimeError(f"MuJoCo measured {self.cell.geom_name(g1)} against {self.cell.geom_name(g2)}, a pair CellModel.moving_pairs leaves out")
                 if slot >= 0 and dist < near.get(slot, self.margins[slot]):  # (two geoms that stand still keep their distance: no slot)
                     near[slot] = dist
+                if slot in gliders and dist < planes.get((g1, g2), (np.inf,))[0]:  # MuJoCo's normal points from geom 1 to geom 2
+                    planes[g1, g2] = (dist, -slope if mover_of[g1] else slope, slot)
                 if dist < self.clearance:
                     sample.close.append(((self._name(g1), self._name(g2)), dist))
         return sample
@@ -482,7 +551,7 @@ class Replayer:
         slot = self.slot_of_geom.get(geom)
         return self.cell.body_name(geom) if slot is None else self.cell.tube_name(self.slot_tube[slot])
 
-    def check(self, trajectory: Trajectory, report: PointReport, sampled: tuple[Trajectory, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    def check(self, trajectory: Trajectory, report: PointReport, sampled: tuple[Trajectory, Steps, np.ndarray] | None = None) -> np.ndarray:
         """Measure a trajectory (:meth:`measure`; ``sampled``: its :meth:`sampled`, where the caller
         has it) and judge it (:meth:`judge`); returns its last joint values."""
         self.judge(self.measure(*(sampled or self.sampled([trajectory])[0])), report)
