@@ -199,17 +199,19 @@ def test_a_box_of_more_tubes_than_the_triangles_afford_is_one_textured_block():
 
 @pytest.mark.parametrize("half", [(0.0015, 0.0015, 0.04), (0.001, 0.0004, 0.0125), (0.05, 0.05, 0.2), (0.03, 0.02, 0.025)], ids=["tube", "finger", "link", "housing"])
 def test_box_spheres_cover_the_box_and_stay_small(half):
-    """The tube pool's bound takes each collider as spheres: every point of the collider's box must
-    lie in one of them, and a long thin part (the held tube, a finger) becomes a row of spheres
+    """The tube pool's bound takes each collider as pieces of its box, each within a sphere: every
+    point of the collider's box must lie in one of each, and a long thin part (the held tube, a finger) becomes a row of spheres
     about as thick as the part, not one sphere of its length."""
     from vjsim.scene import SPHERE_PIECE, box_spheres
 
     half = np.array(half)
-    centres, radius = box_spheres(half)
+    centres, radius, piece = box_spheres(half)
     rng = np.random.default_rng(3)
     points = np.vstack([rng.uniform(-half, half, (4000, 3)), np.array(np.meshgrid(*[[-h, h] for h in half])).reshape(3, -1).T])  # corners too
     inside = np.linalg.norm(points[:, None] - centres[None], axis=-1) <= radius[None] * (1 + 1e-9)
     assert inside.any(axis=1).all()
+    in_piece = (np.abs(points[:, None] - centres[None]) <= piece * (1 + 1e-9)).all(axis=-1)  # the pieces tile the box, each within its sphere
+    assert in_piece.any(axis=1).all() and np.allclose(radius, np.linalg.norm(piece))
     assert radius.max() <= 1.5 * np.sqrt(3) * max(half.min(), SPHERE_PIECE)  # near-cubes (none of these boxes needs the 16-piece cap)
     assert radius.max() < np.linalg.norm(half)  # tighter than the one sphere through the box's corners
 
@@ -315,14 +317,15 @@ def test_moving_pairs_are_every_pair_mujoco_measures():
         assert len(seen) >= len(pairs) // 2  # (the poses reach most of them)
 
 
-def test_tubes_near_finds_every_tube_a_sphere_reaches_and_none_out_of_its_square():
-    """The tube pool's selection against the geometry it bounds: every standing tube that one of the
-    held tube's bounding spheres (grown by ``within``) reaches is selected, and no tube whose axis
-    lies farther than r_t + r + within from every sphere, in x or in y. On a box of 60 × 80 tubes,
-    the spheres in two places (the selection is summed in the window they span)."""
+def test_tubes_near_finds_every_tube_its_pieces_reach_and_none_out_of_their_spheres_squares():
+    """The tube pool's selection against the geometry it bounds: every standing tube that a point of
+    one of the held tube's pieces of box (corners, edges, faces, inside) comes within ``within`` of
+    is selected, and no tube whose axis lies farther than r_t + r + within from every bounding
+    sphere, in x or in y; the pieces select fewer tubes than their spheres reach. On a box of
+    60 × 80 tubes, the held tube in two places (the selection is summed in the window they span)."""
     task = parse_task_text(TASK.replace("count = [3, 4]", "count = [60, 80]").replace("pitch = [60.0, 40.0]", "pitch = [16.0, 14.0]"), "big.toml")
     cell = build_cell(task, load_robot(task.robot), visuals=False)
-    body, local, radius = cell._spheres
+    body, local, radius, axes = cell._spheres
     held = body == len(cell.chain)
     rng = np.random.default_rng(11)
     n, within, sc = 30, 0.004, task.scene
@@ -337,15 +340,29 @@ def test_tubes_near_finds_every_tube_a_sphere_reaches_and_none_out_of_its_square
 
     rot[:, -1] = Rotation.from_euler("xyz", angles).as_matrix()
     near = cell.tubes_near(pos, rot, within).reshape(task.count)
-    centres = ((pos[:, -1, None] + np.einsum("nij,kj->nki", rot[:, -1], local[held])) - C[:3, 3]) @ C[:3, :3]  # (n, k, 3) in the box frame
-    reach = radius[held] + within
     k, l = np.meshgrid(np.arange(task.count[0]), np.arange(task.count[1]), indexing="ij")
     axis = np.stack([k * task.pitch[0], l * task.pitch[1]], axis=-1)  # (60, 80, 2)
-    d = centres[:, :, None, None, :2] - axis  # (n, k, 60, 80, 2)
-    across = np.maximum(np.hypot(d[..., 0], d[..., 1]) - sc.tube_radius, 0.0)
-    z = centres[..., 2][:, :, None, None]
-    along = np.maximum.reduce([z, -sc.tube_height - z, np.zeros_like(z)])
-    reached = (np.hypot(across, along) <= reach[None, :, None, None]).any(axis=(0, 1))
-    square = (np.abs(d) <= (sc.tube_radius + reach)[None, :, None, None, None]).all(axis=-1).any(axis=(0, 1))
+
+    def reached_by(points, reach):  # points (n, m, 3) in the box frame, each reaching `reach` (m,)
+        out = np.zeros(task.count, dtype=bool)
+        for sample in points:
+            d = sample[:, None, None, :2] - axis
+            across = np.maximum(np.hypot(d[..., 0], d[..., 1]) - sc.tube_radius, 0.0)
+            along = np.maximum.reduce([sample[:, 2], -sc.tube_height - sample[:, 2], np.zeros(len(sample))])[:, None, None]
+            out |= (np.hypot(across, along) <= reach[:, None, None]).any(axis=0)
+        return out
+
+    def in_box_frame(body_points):  # (m, 3) in the held tube's frame, at each sample
+        return ((pos[:, -1, None] + np.einsum("nij,kj->nki", rot[:, -1], body_points)) - C[:3, 3]) @ C[:3, :3]
+
+    grid = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T  # corners, edges, faces, centre
+    unit = np.vstack([grid, rng.uniform(-1, 1, (20, 3))])
+    points = (local[held][:, None] + np.einsum("pj,kji->kpi", unit, axes[held])).reshape(-1, 3)  # every piece's points, in the body
+    reached = reached_by(in_box_frame(points), np.full(len(points), within))
+    centres = in_box_frame(local[held])
+    spheres = reached_by(centres, radius[held] + within)
+    d = centres[:, :, None, None, :2] - axis
+    square = (np.abs(d) <= (sc.tube_radius + radius[held] + within)[None, :, None, None, None]).all(axis=-1).any(axis=(0, 1))
     assert reached.any() and not square.all()  # some reached, and most of the box out of reach
     assert near[reached].all() and not near[~square].any()
+    assert (spheres & ~near).any()  # tighter than the spheres

@@ -237,52 +237,61 @@ class CellModel:
         return self.task.T_base_box
 
     @cached_property
-    def _spheres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _spheres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The colliders' bounding spheres: body (chain index, the held tube last) ``(K,)``, centre in
-        the body ``(K, 3)`` [m] and radius ``(K,)`` [m]."""
+        the body ``(K, 3)`` [m], radius ``(K,)`` [m], and the piece of collider box each bounds as
+        its three half-axes ``(K, 3, 3)`` (rows, in the body [m])."""
         sc = self.task.scene
-        tube, tube_radius = box_spheres(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))
+        tube, tube_radius, piece = box_spheres(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))
         body = [np.full(len(link.spheres), k) for k, link in enumerate(self.chain)] + [np.full(len(tube), len(self.chain))]
         local = np.vstack([link.spheres[:, :3] for link in self.chain] + [tube])
         radius = np.concatenate([link.spheres[:, 3] for link in self.chain] + [tube_radius])
-        return np.concatenate(body), local, radius
+        axes = np.concatenate([link.piece_axes for link in self.chain] + [np.broadcast_to(np.diag(piece), (len(tube), 3, 3))])
+        return np.concatenate(body), local, radius, axes
 
     def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
         """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] (per body
         ``(K,)``, :attr:`corners`' order, or per sample and body ``(n, K)``) of a collider of the
         moving bodies at some sample of :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
-        collider is taken as its bounding sphere, and each tube's neighbourhood as a rectangle.
+        collider is taken as pieces of its box, each within a bounding sphere, and each tube's
+        neighbourhood as a rectangle.
         With ``starts`` ``(M + 1,)``, the offsets of M motions' samples in ``pos``: those of each
         motion ``(M, P)``.
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
         a sphere (centre p, radius r) at height distance Δz from that span comes within c = ``within``
-        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y. The
-        rectangles are summed in the window of the grid that holds them, so the cost does not grow
-        with the box.
+        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y; its piece,
+        reaching e_x, e_y, e_z from p along the box's axes, only of tubes within r_t + c + e_x of p
+        in x (and in y) if it comes within c of the span in height at all (a box's piece far above
+        the tubes reaches none, however large its sphere). The rectangles are summed in the window of
+        the grid that holds them, so the cost does not grow with the box.
         """
-        body, local, radius = self._spheres
+        body, local, radius, axes = self._spheres
         n, bodies = pos.shape[:2]
         kept = np.searchsorted(body, bodies)  # (the spheres lie in the bodies' order: the held tube's last)
         within = np.broadcast_to(np.asarray(within, dtype=float), (n, len(self.chain) + 1))
-        radius = radius[:kept, None] + within.T[body[:kept]] * (1 + 1e-6) + 1e-9  # (K, n)
+        reach = within.T[body[:kept]] * (1 + 1e-6) + 1e-9  # (K, n)
+        radius = radius[:kept, None] + reach
         task, sc = self.task, self.task.scene
         C = self.T_base_box
         origin = ((pos - C[:3, 3]).reshape(-1, 3) @ C[:3, :3]).reshape(n, bodies, 3)  # each body's origin in the box frame
         turn = (np.ascontiguousarray(rot.transpose(1, 3, 0, 2)).reshape(-1, 3) @ C[:3, :3]).reshape(bodies, 3, 3 * n)  # R_bᵀ·C_R by body, a row of it per sample
         p = np.empty((kept, n, 3))  # (K, n, 3): the spheres' centres in the box frame, each body's in one product
+        extent = np.empty((kept, n, 3))  # the pieces' reach along the box's axes: Σ_i |half-axis_i · axis|
         for k, (first, last) in enumerate(zip(np.searchsorted(body, range(bodies)), np.searchsorted(body, range(1, bodies + 1)))):
             np.matmul(local[first:last], turn[k], out=p[first:last].reshape(last - first, 3 * n))
             p[first:last] += origin[:, k]
+            halves = np.abs(axes[first:last].reshape(-1, 3) @ turn[k]).reshape(last - first, 3, n, 3)
+            np.sum(halves, axis=1, out=extent[first:last])
         dz = np.maximum(np.maximum(p[..., 2], -sc.tube_height - p[..., 2]), 0.0)
-        close = dz < radius
+        close = (dz < radius) & (dz - extent[..., 2] < reach)
         rho = sc.tube_radius + np.sqrt(radius[close] ** 2 - dz[close] ** 2)
         count = np.array(task.count)
         lo, hi = np.empty((2, len(rho)), dtype=int), np.empty((2, len(rho)), dtype=int)  # each rectangle's first and last + 1 grid index, in x and y
         for axis, (points, pitch) in enumerate(zip(count, task.pitch)):
-            centre = p[..., axis][close]
-            lo[axis] = np.minimum(np.maximum(np.ceil((centre - rho) / pitch), 0), points)
-            hi[axis] = np.minimum(np.maximum(np.floor((centre + rho) / pitch) + 1, 0), points)
+            centre, half = p[..., axis][close], np.minimum(rho, sc.tube_radius + reach[close] + extent[..., axis][close])
+            lo[axis] = np.minimum(np.maximum(np.ceil((centre - half) / pitch), 0), points)
+            hi[axis] = np.minimum(np.maximum(np.floor((centre + half) / pitch) + 1, 0), points)
         ok = (hi[0] > lo[0]) & (hi[1] > lo[1])
         bounds = np.array([0, n]) if starts is None else np.asarray(starts)
         motion = np.searchsorted(bounds, np.nonzero(close)[1][ok], side="right") - 1  # the motion of each rectangle's sample
@@ -834,8 +843,9 @@ class ChainBody:
     (index into the chain, −1: a body welded to the world at ``p0``, ``R0``), its offset ``pos`` ``(3,)`` and ``rot`` ``(3, 3)`` in the
     parent, its joint (``kind`` hinge, slide or fixed; ``axis`` ``(3,)``; ``value`` the column of
     the joint value: 0..5 the arm, 6, 7 the fingers), ``corners`` ``(8, 3)`` [m] the corners of a box
-    around its colliders in the body, and ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
-    the body [m], radius [m])."""
+    around its colliders in the body, ``spheres`` ``(k, 4)`` its colliders' bounding spheres (centre in
+    the body [m], radius [m]) and ``piece_axes`` ``(k, 3, 3)`` the piece of collider box each bounds,
+    as its three half-axes (rows, in the body [m])."""
 
     body: int
     parent: int
@@ -848,6 +858,7 @@ class ChainBody:
     value: int
     corners: np.ndarray
     spheres: np.ndarray
+    piece_axes: np.ndarray
 
 
 def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
@@ -864,7 +875,7 @@ def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
             kind = "hinge" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "slide"
             axis, value = model.jnt_axis[j].copy(), columns[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)]
         chain.append(ChainBody(b, moving.index(parent) if parent in moving else -1, data.xpos[parent].copy(), data.xmat[parent].reshape(3, 3).copy(),
-                               model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _corners(model, b), _spheres(model, b)))  # fmt: skip
+                               model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _corners(model, b), *_spheres(model, b)))  # fmt: skip
     return tuple(chain)
 
 
@@ -897,29 +908,33 @@ def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
     return sorted(found)
 
 
-def _spheres(model: mujoco.MjModel, body: int) -> np.ndarray:
-    """Bounding spheres ``(k, 4)`` of ``body``'s colliders: centre in the body [m], radius [m]; each
-    collider's box (MuJoCo's ``geom_aabb``, in the geom's frame) covered by :func:`box_spheres`."""
-    out = [np.zeros((0, 4))]
+def _spheres(model: mujoco.MjModel, body: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding spheres ``(k, 4)`` of ``body``'s colliders (centre in the body [m], radius [m]) and
+    the pieces of box they bound ``(k, 3, 3)`` (half-axes as rows, in the body [m]); each collider's
+    box (MuJoCo's ``geom_aabb``, in the geom's frame) covered by :func:`box_spheres`."""
+    spheres, axes = [np.zeros((0, 4))], [np.zeros((0, 3, 3))]
     for g in _colliders(model, body):
         centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-        offsets, radius = box_spheres(half)
-        out.append(np.column_stack([model.geom_pos[g] + (centre + offsets) @ _matrix(model.geom_quat[g]).T, radius]))
-    return np.vstack(out)
+        offsets, radius, piece = box_spheres(half)
+        R = _matrix(model.geom_quat[g])
+        spheres.append(np.column_stack([model.geom_pos[g] + (centre + offsets) @ R.T, radius]))
+        axes.append(np.broadcast_to((R * piece).T, (len(radius), 3, 3)))
+    return np.vstack(spheres), np.concatenate(axes)
 
 
-def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Spheres that together cover a box of half extents ``half`` ``(3,)`` [m] centred at the
     origin: the box cut into near-cubes (along each axis into ⌈half_i / h⌉ pieces, h the smallest
     half extent, at least :data:`SPHERE_PIECE` and at most :data:`SPHERE_PIECES` pieces an axis),
-    each within the sphere through its corners; centres ``(k, 3)`` and radii ``(k,)`` [m]. A long
-    thin tube or finger is then a row of small spheres, not one sphere of its length."""
+    each within the sphere through its corners; centres ``(k, 3)`` and radii ``(k,)`` [m], and the
+    pieces' half extents ``(3,)`` [m]. A long thin tube or finger is then a row of small spheres,
+    not one sphere of its length."""
     half = np.asarray(half, dtype=float)
     piece = max(float(half.min()), SPHERE_PIECE)
     n = np.clip(np.ceil(half / piece * (1 - 1e-9)), 1, SPHERE_PIECES).astype(int)
     axes = [(-1 + (2 * np.arange(k) + 1) / k) * h for k, h in zip(n, half)]
     centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    return centres, np.full(len(centres), float(np.linalg.norm(half / n)))
+    return centres, np.full(len(centres), float(np.linalg.norm(half / n))), half / n
 
 
 def _corners(model: mujoco.MjModel, body: int) -> np.ndarray:
