@@ -321,7 +321,7 @@ def test_tubes_near_finds_every_tube_its_pieces_reach_and_none_out_of_their_sphe
     """The tube pool's selection against the geometry it bounds: every standing tube that a point of
     one of the held tube's pieces of box (corners, edges, faces, inside) comes within ``within`` of
     is selected, and no tube whose axis lies farther than r_t + r + within from every bounding
-    sphere, in x or in y; the pieces select fewer tubes than their spheres reach. On a box of
+    sphere, in x or in y. On a box of
     60 × 80 tubes, the held tube in two places (the selection is summed in the window they span)."""
     task = parse_task_text(TASK.replace("count = [3, 4]", "count = [60, 80]").replace("pitch = [60.0, 40.0]", "pitch = [16.0, 14.0]"), "big.toml")
     cell = build_cell(task, load_robot(task.robot), visuals=False)
@@ -357,12 +357,31 @@ def test_tubes_near_finds_every_tube_its_pieces_reach_and_none_out_of_their_sphe
 
     grid = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T  # corners, edges, faces, centre
     unit = np.vstack([grid, rng.uniform(-1, 1, (20, 3))])
-    points = (local[held][:, None] + np.einsum("pj,kji->kpi", unit, axes[held])).reshape(-1, 3)  # every piece's points, in the body
+    points = (local[held][:, None] + np.einsum("pj,jki->kpi", unit, axes[:, held])).reshape(-1, 3)  # every piece's points, in the body
     reached = reached_by(in_box_frame(points), np.full(len(points), within))
     centres = in_box_frame(local[held])
-    spheres = reached_by(centres, radius[held] + within)
     d = centres[:, :, None, None, :2] - axis
     square = (np.abs(d) <= (sc.tube_radius + radius[held] + within)[None, :, None, None, None]).all(axis=-1).any(axis=(0, 1))
     assert reached.any() and not square.all()  # some reached, and most of the box out of reach
     assert near[reached].all() and not near[~square].any()
-    assert (spheres & ~near).any()  # tighter than the spheres
+
+
+@pytest.mark.parametrize("above", [2.0, 0.5])
+def test_a_box_above_the_tubes_takes_none_of_them_however_far_its_spheres_reach(above):
+    """The gripper's housing and adapter level above a box of 60 × 80 tubes, their lowest point
+    ``above`` times ``within`` over the tube tops: their bounding spheres reach far down among the
+    tubes, but the pool takes a tube only when a piece of box comes within ``within`` of it."""
+    task = parse_task_text(TASK.replace("count = [3, 4]", "count = [60, 80]").replace("pitch = [60.0, 40.0]", "pitch = [16.0, 14.0]"), "big.toml")
+    cell = build_cell(task, load_robot(task.robot), visuals=False)
+    body, local, radius, axes = cell._spheres
+    root, within, C = int(np.argmax(cell.tool)), 0.004, cell.T_base_box
+    mine, bodies = body == root, len(cell.chain) + 1
+    down = np.diag([1.0, -1.0, -1.0])  # the tool axis down into the box: a body point v lies −v_z above the body's origin
+    low = (-local[mine, 2] - np.abs(axes[:, mine, 2]).sum(axis=0)).min()  # the lowest collider point below the origin
+    origin = np.array([0.3, 0.4, above * within - low])  # in the box frame
+    pos = np.full((1, bodies, 3), [0.0, 0.0, 5.0])  # the rest far above the cell
+    pos[0, root] = C[:3, :3] @ origin + C[:3, 3]
+    rot = np.broadcast_to(C[:3, :3] @ down, (1, bodies, 3, 3)).copy()
+    near = cell.tubes_near(pos, rot, np.where(np.arange(bodies) == root, within, 0.0))
+    assert (origin[2] - local[mine, 2] - radius[mine] < -within).any()  # spheres reaching below the tops by more than within
+    assert near.any() == (above < 1.0)

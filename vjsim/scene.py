@@ -240,14 +240,14 @@ class CellModel:
     def _spheres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The colliders' bounding spheres: body (chain index, the held tube last) ``(K,)``, centre in
         the body ``(K, 3)`` [m], radius ``(K,)`` [m], and the piece of collider box each bounds as
-        its three half-axes ``(K, 3, 3)`` (rows, in the body [m])."""
+        its three half-axes ``(3, K, 3)`` (in the body [m]; the first of each piece, then the second...)."""
         sc = self.task.scene
         tube, tube_radius, piece = box_spheres(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))
         body = [np.full(len(link.spheres), k) for k, link in enumerate(self.chain)] + [np.full(len(tube), len(self.chain))]
         local = np.vstack([link.spheres[:, :3] for link in self.chain] + [tube])
         radius = np.concatenate([link.spheres[:, 3] for link in self.chain] + [tube_radius])
         axes = np.concatenate([link.piece_axes for link in self.chain] + [np.broadcast_to(np.diag(piece), (len(tube), 3, 3))])
-        return np.concatenate(body), local, radius, axes
+        return np.concatenate(body), local, radius, np.ascontiguousarray(axes.transpose(1, 0, 2))
 
     def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
         """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] (per body
@@ -260,11 +260,11 @@ class CellModel:
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
         a sphere (centre p, radius r) at height distance Δz from that span comes within c = ``within``
-        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y; its piece,
-        reaching e_x, e_y, e_z from p along the box's axes, only of tubes within r_t + c + e_x of p
-        in x (and in y) if it comes within c of the span in height at all (a box's piece far above
-        the tubes reaches none, however large its sphere). The rectangles are summed in the window of
-        the grid that holds them, so the cost does not grow with the box.
+        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y, and only if
+        its piece of box, reaching e_z up and down from p, comes within c of that span too (a piece
+        of box above the tubes reaches none, however far its sphere reaches below it). The
+        rectangles are summed in the window of the grid that holds them, so the cost does not grow
+        with the box.
         """
         body, local, radius, axes = self._spheres
         n, bodies = pos.shape[:2]
@@ -277,21 +277,22 @@ class CellModel:
         origin = ((pos - C[:3, 3]).reshape(-1, 3) @ C[:3, :3]).reshape(n, bodies, 3)  # each body's origin in the box frame
         turn = (np.ascontiguousarray(rot.transpose(1, 3, 0, 2)).reshape(-1, 3) @ C[:3, :3]).reshape(bodies, 3, 3 * n)  # R_bᵀ·C_R by body, a row of it per sample
         p = np.empty((kept, n, 3))  # (K, n, 3): the spheres' centres in the box frame, each body's in one product
-        extent = np.empty((kept, n, 3))  # the pieces' reach along the box's axes: Σ_i |half-axis_i · axis|
         for k, (first, last) in enumerate(zip(np.searchsorted(body, range(bodies)), np.searchsorted(body, range(1, bodies + 1)))):
             np.matmul(local[first:last], turn[k], out=p[first:last].reshape(last - first, 3 * n))
             p[first:last] += origin[:, k]
-            halves = np.abs(axes[first:last].reshape(-1, 3) @ turn[k]).reshape(last - first, 3, n, 3)
-            np.sum(halves, axis=1, out=extent[first:last])
         dz = np.maximum(np.maximum(p[..., 2], -sc.tube_height - p[..., 2]), 0.0)
-        close = (dz < radius) & (dz - extent[..., 2] < reach)
+        close = dz < radius  # the sphere reaches the tubes' span
+        sphere, sample = np.nonzero(close)
+        up = turn.reshape(bodies, 3, n, 3)[body[sphere], :, sample, 2]  # (E, 3): the box's z in each such sphere's body
+        rise = sum(np.abs(np.einsum("ec,ec->e", axes[h, sphere], up)) for h in range(3))  # how far its piece reaches up and down, Σ_i |half-axis_i · z|
+        close[sphere, sample] = dz[sphere, sample] - rise < reach[sphere, sample]  # and so does its piece
         rho = sc.tube_radius + np.sqrt(radius[close] ** 2 - dz[close] ** 2)
         count = np.array(task.count)
         lo, hi = np.empty((2, len(rho)), dtype=int), np.empty((2, len(rho)), dtype=int)  # each rectangle's first and last + 1 grid index, in x and y
         for axis, (points, pitch) in enumerate(zip(count, task.pitch)):
-            centre, half = p[..., axis][close], np.minimum(rho, sc.tube_radius + reach[close] + extent[..., axis][close])
-            lo[axis] = np.minimum(np.maximum(np.ceil((centre - half) / pitch), 0), points)
-            hi[axis] = np.minimum(np.maximum(np.floor((centre + half) / pitch) + 1, 0), points)
+            centre = p[..., axis][close]
+            lo[axis] = np.minimum(np.maximum(np.ceil((centre - rho) / pitch), 0), points)
+            hi[axis] = np.minimum(np.maximum(np.floor((centre + rho) / pitch) + 1, 0), points)
         ok = (hi[0] > lo[0]) & (hi[1] > lo[1])
         bounds = np.array([0, n]) if starts is None else np.asarray(starts)
         motion = np.searchsorted(bounds, np.nonzero(close)[1][ok], side="right") - 1  # the motion of each rectangle's sample
