@@ -260,9 +260,11 @@ class CellModel:
 
         In the box frame C a tube is the cylinder of radius r_t about (k·D_x, l·D_y) from z = −h to 0;
         a sphere (centre p, radius r) at height distance Δz from that span comes within c = ``within``
-        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y, and only if
-        its piece of box, reaching e_z up and down from p, comes within c of that span too (a piece
-        of box above the tubes reaches none, however far its sphere reaches below it). The
+        only of tubes whose axis lies within r_t + √((r + c)² − Δz²) of p in x and in y, and (a
+        sphere of the tool's) only if its piece of box, reaching e_z up and down from p, comes within
+        c of that span too (a piece of box above the tubes reaches none, however far its sphere
+        reaches below it; the arm's links keep clear of the tubes, and their many mesh spheres
+        would cost more than they save). The
         rectangles are summed in the window of the grid that holds them, so the cost does not grow
         with the box.
         """
@@ -283,6 +285,7 @@ class CellModel:
         dz = np.maximum(np.maximum(p[..., 2], -sc.tube_height - p[..., 2]), 0.0)
         close = dz < radius  # the sphere reaches the tubes' span
         sphere, sample = np.nonzero(close)
+        sphere, sample = sphere[self.tool[body[sphere]]], sample[self.tool[body[sphere]]]  # the tool's (the links keep clear of the tubes: their spheres alone)
         up = turn.reshape(bodies, 3, n, 3)[body[sphere], :, sample, 2]  # (E, 3): the box's z in each such sphere's body
         rise = sum(np.abs(np.einsum("ec,ec->e", axes[h, sphere], up)) for h in range(3))  # how far its piece reaches up and down, Σ_i |half-axis_i · z|
         close[sphere, sample] = dz[sphere, sample] - rise < reach[sphere, sample]  # and so does its piece
