@@ -26,8 +26,9 @@ import numpy as np
 from .geometry import norm3, unwrap
 
 # [m/m] how much a contact normal's slope along a glide may be off: MuJoCo's separating planes for
-# the cell's pairs (boxes, cylinders, capsules) kept within 7e-5 of the distances they predict after
-# a translation, per metre of it (measured; tests/test_replay.py holds it to a tenth of this)
+# the cell's pairs (boxes, cylinders, capsules) missed the distances they predict after a translation
+# by at most 7e-5 per metre of it (random poses), 1.2e-5 along real glides (tests/test_replay.py holds
+# those to a tenth of this slack)
 NORMAL_SLACK = 1e-3
 MAX_SLACK = 1e-7  # [m] a motion that strays farther than this from its ideal glide is not taken as one
 
