@@ -284,8 +284,7 @@ class CellModel:
             p[first:last] += origin[:, k]
         dz = np.maximum(np.maximum(p[..., 2], -sc.tube_height - p[..., 2]), 0.0)
         close = dz < radius  # the sphere reaches the tubes' span
-        sphere, sample = np.nonzero(close)
-        sphere, sample = sphere[self.tool[body[sphere]]], sample[self.tool[body[sphere]]]  # the tool's (the links keep clear of the tubes: their spheres alone)
+        sphere, sample = np.nonzero(close & self.tool[body[:kept], None])  # the tool's (the links keep clear of the tubes: their spheres alone)
         up = turn.reshape(bodies, 3, n, 3)[body[sphere], :, sample, 2]  # (E, 3): the box's z in each such sphere's body
         rise = sum(np.abs(np.einsum("ec,ec->e", axes[h, sphere], up)) for h in range(3))  # how far its piece reaches up and down, Σ_i |half-axis_i · z|
         close[sphere, sample] = dz[sphere, sample] - rise < reach[sphere, sample]  # and so does its piece
