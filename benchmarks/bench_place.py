@@ -5,7 +5,8 @@ Run: ``python benchmarks/bench_place.py [--task paper_box|kr6_box] [--auto]``. P
 method's time, evaluations, admissible points and worst margin of its best placement (exactly
 evaluated: the full optimiser, the arm checked against the cell), and the reach table's cost.
 The baselines are what a user does without the search: move the box, run the optimiser, keep
-the best. ``--auto`` runs the task with ``config = "auto"`` (every slot per point).
+the best, each given the time of ``vjsim place`` on one process per core, whose speed against one
+process (and that both search alike) is printed too. ``--auto`` runs the task with ``config = "auto"`` (every slot per point).
 
 Goal (issue 13): every point admissible with the larger worst margin, in under 30 s on 2 cores.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import os
 import time
 
 import numpy as np
@@ -47,6 +49,11 @@ def main() -> None:
     result = place_box(task, robot)
     budget = time.perf_counter() - start
     rows = [_row("vjsim place", budget, f"{result.screens} screened + {result.exacts} exact", result.after, task.n_points)]
+    start = time.perf_counter()
+    alone = place_box(task, robot, workers=1)
+    serial = time.perf_counter() - start
+    rows.append(_row("  1 process", serial, f"{alone.screens} screened + {alone.exacts} exact", alone.after, task.n_points))
+    same = (alone.before, alone.after, alone.screened) == (result.before, result.after, result.screened)
 
     start = time.perf_counter()
     evaluator = Evaluator(task, robot, "margin")
@@ -76,6 +83,7 @@ def main() -> None:
     for row in rows:
         print(row)
     print(f"user's placement C0: {result.before.admissible} of {task.n_points}, worst margin {np.degrees(result.before.objective):.2f} deg")
+    print(f"vjsim place on {os.cpu_count()} processes: {serial / budget:.2f}x the speed of 1 process; the same search and outcome: {'yes' if same else 'NO'}")
     sample = np.zeros((50, 6))
     sample[:, free] = rng.uniform(bounds[free, 0], bounds[free, 1], size=(50, len(free)))
     start = time.perf_counter()

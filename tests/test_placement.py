@@ -33,7 +33,27 @@ PAPER = load_robot("paper6r")
 @pytest.fixture(scope="module")
 def small():
     task = parse_task_text(SMALL, "small.toml")
-    return task, place_box(task, PAPER)
+    return task, place_box(task, PAPER, workers=2)
+
+
+def _searched(result):
+    return result.before, result.after, result.screened, result.screens, result.exacts, result.task, [p.q.tobytes() for p in result.program.points]
+
+
+@pytest.mark.parametrize("tilt", [0.0, 5.0])
+def test_the_search_is_the_same_on_one_process_and_on_two(small, tilt):
+    """Every screen, pattern search and exact evaluation is the same wherever it runs: a level box
+    (reach tables, shared by block) and a tilted one (sweeps, two at a time on threads in each
+    process, which once raced on the cell's model: a screen saw the box another had moved)."""
+    if tilt:
+        task = parse_task_text(SMALL + f"tilt = [{-tilt}, {tilt}]\n", "tilted.toml")
+        two = place_box(task, PAPER, workers=2)
+        assert any(c.admissible < 0 for c in two.screened) and any(c.admissible > 0 for c in two.screened)
+    else:
+        task, two = small
+    one = place_box(task, PAPER, workers=1)
+    assert _searched(one) == _searched(two)
+    assert one.screens == len(one.screened) > 100 and one.exacts == 7
 
 
 def test_search_is_at_least_as_good_as_an_exhaustive_coarse_grid(small):

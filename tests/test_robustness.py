@@ -200,6 +200,7 @@ def test_bad_options_are_refused_before_any_work(tmp_path, capsys, program_file)
         (["robots", "paper6r", "--samples", "0"], "--samples"),
         (["validate", program_file, "--step-mm", "0.001"], "--step-mm"),
         (["validate", program_file, "--workers", "0"], "--workers"),
+        (["place", task, "--out", tmp_path / "placed", "--workers", "0"], "--workers"),
     ):
         code, err = _run(capsys, *argv)
         line = _one_line(err)

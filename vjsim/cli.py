@@ -128,14 +128,14 @@ def _worst_text(objective: str, candidate) -> str:
     return f"worst {objective} {value[objective]}" if objective != "cycle_time" else f"cycle time {value[objective]}"
 
 
-def _place(task, robot, out_dir: Path, plots: bool):
-    """The placement stage (the task's [box.search]) into ``out_dir``: prints its summary, returns its result."""
+def _place(task, robot, out_dir: Path, plots: bool, workers: int | None = None):
+    """The placement stage (the task's [box.search]) into ``out_dir`` on ``workers`` processes: prints its summary, returns its result."""
     from .placement import run_place
     from .task import MM
 
     _require_search(task)
     text = Path(task.source).read_text(encoding="utf-8")
-    result, files = run_place(task, robot, out_dir, text, plots=plots)
+    result, files = run_place(task, robot, out_dir, text, plots, workers)
     b, a, objective = result.before, result.after, task.box_search.objective
     print(f"placement of {task.name}: {a.admissible} of {task.n_points} admissible ({_worst_text(objective, a)}) at box.xyz "
           f"{[round(v / MM, 3) for v in result.task.box_xyz]} mm, box.abc {[round(float(np.degrees(v)), 3) for v in result.task.box_abc]} deg, "
@@ -151,11 +151,12 @@ def _cmd_place(args: argparse.Namespace) -> int:
     from .robots import load_robot
     from .task import load_task
 
+    workers = _workers(args)
     task = load_task(args.task)
     _require_search(task)  # before the output folder exists
     robot = load_robot(task.robot)
     out_dir = prepare_output_dir(args.out, "--out")
-    result = _place(task, robot, out_dir, not args.no_plots)
+    result = _place(task, robot, out_dir, not args.no_plots, workers)
     if args.strict and result.after.admissible < task.n_points:
         print(f"  --strict: {task.n_points - max(result.after.admissible, 0)} points are not admissible in the best placement found")
         return EXIT_CHECK_FAILED
@@ -377,7 +378,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     options = _render_options(args, task.n_points) if backend is not None else None  # checked before any work
     out_dir = prepare_output_dir(args.out, "--out")
     if task.box_search is not None:  # the placement stage first: the rest runs on the placed box
-        task = _place(task, robot, prepare_output_dir(out_dir / "placement", "--out"), not args.no_plots).task
+        task = _place(task, robot, prepare_output_dir(out_dir / "placement", "--out"), not args.no_plots, workers).task
     outcome = run_task(task, robot, out_dir, not args.no_plots, step, clearance, workers, optimized=_print_optimize)
     optimized, validated = outcome.optimized, outcome.validated
     _print_validate(validated, outcome.validate_seconds)
@@ -555,6 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
     place.add_argument("--out", required=True, help="output folder")
     place.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     place.add_argument("--strict", action="store_true", help="exit 1 unless every grid point is admissible in the placement found")
+    place.add_argument("--workers", type=int, metavar="N", help="processes sharing the search (default: one per core)")
     place.set_defaults(run=_cmd_place)
 
     study = sub.add_parser("study", help="optimise (and validate) every variant of a task on a Dask cluster; write results.csv and plots")
@@ -581,7 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--no-video", action="store_true", help="skip the video")
     run.add_argument("--step-mm", type=float, default=1.0, help="the proof's step, mm (default 1): near other bodies, checked samples lie at most this far apart")
-    run.add_argument("--workers", type=int, metavar="N", help="processes sharing the replay (default: one per core, for 100+ points each)")
+    run.add_argument("--workers", type=int, metavar="N", help="processes sharing the placement and the replay (default: one per core; the replay's for 100+ points each)")
     run.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's)")
     _add_video_options(run)
     run.set_defaults(run=_cmd_run)

@@ -60,6 +60,7 @@ from .program import Program, program_json
 from .robots import Robot
 from .scene import build_cell
 from .task import DEG, MM, Task
+from .workers import in_processes, processes
 
 SCREEN_STEP = np.radians(20.0)  # constant-α spacing of the screen
 SEARCH = {True: (256, 4, 1200), False: (32, 2, 160)}  # reach table or sweep: Sobol placements, compass searches, most screens
@@ -71,6 +72,8 @@ TIES = {"margin": np.radians(0.25), "manipulability": 0.02, "cycle_time": 0.005}
 TABLE_STEP = 0.01  # [m] radial and vertical spacing of the reach table
 TABLE_ANGLE = np.radians(5.0)  # [rad] tool-rotation spacing of the reach table and of the table screen's α
 BLOCK = 2048  # table lifts evaluated at a time
+BLOCKS_PER_WORKER = 4  # a table is shared by processes only where each gets this many blocks (~0.12 s; a pool takes ~0.05 s to start)
+SCREENS_PER_WORKER = 32  # a batch of screens is shared only where each process gets this many (~7 ms each from a table)
 PTP_STEP = 0.02  # [m] the exact evaluation's sampling of the PTP motions between lifts
 SCREEN_ALPHA = np.radians(10.0)  # [rad] the α candidates of a table screen
 MAP_SIZE = 9  # screens along each axis of the placement map
@@ -153,7 +156,7 @@ class ReachTable:
     smallest Yoshikawa measure [m³] and joint 1 [rad] (constant along a vertical lift).
     """
 
-    def __init__(self, task: Task, robot: Robot, slot: int, r_range: tuple[float, float], z_range: tuple[float, float]):
+    def __init__(self, task: Task, robot: Robot, slot: int, r_range: tuple[float, float], z_range: tuple[float, float], workers: int | None = 1):
         self.robot = robot
         p = robot.opw
         centre = 0.5 * (robot.lower[0] + robot.upper[0])
@@ -166,12 +169,9 @@ class ReachTable:
         points = np.stack([R * np.cos(self.phi), R * np.sin(self.phi), Z], axis=-1).reshape(-1, 3)
         geometry = replace(LiftGeometry.from_task(task), points=points, R_down=rot_x(np.pi), up=np.array([0.0, 0.0, 1.0]))
         lifts, alpha = np.repeat(np.arange(len(points)), n), np.tile(self.alpha, len(points))
-        parts = []
-        for i in range(0, len(lifts), BLOCK):
-            a = geometry.sample_alphas(alpha[i : i + BLOCK], alpha[i : i + BLOCK])
-            solution = solve_samples(robot, geometry, lifts[i : i + BLOCK], a, slot)
-            result = check_lifts(robot, solution, geometry, a, np.full(len(a), np.inf), np.full(a.shape, np.inf))
-            parts.append((result.admissible, result.margin, robot.manipulability(result.q).min(axis=-1), result.q[:, 0, 0]))
+        starts, lifted = list(range(0, len(lifts), BLOCK)), (robot, geometry, lifts, alpha, slot)
+        w = processes(workers, len(starts), BLOCKS_PER_WORKER)
+        parts = [_table_block(i, *lifted) for i in starts] if w == 1 else in_processes(_table_block, starts, w, _start_worker, lifted)
         self.values = np.stack([np.concatenate(column) for column in zip(*parts)], axis=-1).reshape(len(self.r), len(self.z), n, 4)
         self.lifts = len(lifts)
 
@@ -195,6 +195,28 @@ class ReachTable:
         return out
 
 
+def _table_block(start: int, robot: Robot | None = None, geometry: LiftGeometry | None = None, lifts: np.ndarray | None = None, alpha: np.ndarray | None = None,
+                 slot: int = 0) -> tuple[np.ndarray, ...]:  # fmt: skip
+    """The reach table's lifts ``lifts[start : start + BLOCK]`` (grid points of ``geometry``) at the
+    constant tool rotations ``alpha`` [rad] in ``slot`` (default: the worker's): admissible,
+    margin [rad], smallest Yoshikawa measure [m³] and joint 1 [rad], each ``(n,)``."""
+    if robot is None:
+        robot, geometry, lifts, alpha, slot = _WORKER
+    block = slice(start, start + BLOCK)
+    a = geometry.sample_alphas(alpha[block], alpha[block])
+    solution = solve_samples(robot, geometry, lifts[block], a, slot)
+    result = check_lifts(robot, solution, geometry, a, np.full(len(a), np.inf), np.full(a.shape, np.inf))
+    return result.admissible, result.margin, robot.manipulability(result.q).min(axis=-1), result.q[:, 0, 0]
+
+
+_WORKER: tuple = ()  # what a worker process of the placement was started with: the table's lifts, or the evaluator
+
+
+def _start_worker(*state) -> None:
+    global _WORKER
+    _WORKER = state
+
+
 def _cell(axis: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The table cells of ``value`` on the evenly spaced ``axis`` (clipped to it): lower and upper
     index and the weight of the upper."""
@@ -207,10 +229,13 @@ class Evaluator:
     """Screens and exact evaluations of placements of one task (its robot resolved once), counted.
 
     A level box (no tilt in the region, C0 level) is screened from :class:`ReachTable` s built
-    once; a tilted one by the optimiser's constant-α sweep at every placement."""
+    once; a tilted one by the optimiser's constant-α sweep at every placement. ``workers``
+    processes (default: one per core) share the tables' lifts, batches of screens (at least
+    :data:`SCREENS_PER_WORKER` each), pattern searches and exact evaluations; each evaluation is
+    the same on any process, so the search's outcome does not depend on their number."""
 
-    def __init__(self, task: Task, robot: Robot, objective: str):
-        self.task, self.robot, self.objective = task, robot, objective
+    def __init__(self, task: Task, robot: Robot, objective: str, workers: int | None = None):
+        self.task, self.robot, self.objective, self.workers = task, robot, objective, workers
         self.cell = build_cell(task, robot, visuals=False, pool=1)  # the box is moved in it for the overlap test
         self.screens = self.exacts = 0
         self.screened: Callable[[int], object] = lambda n: None  # told how many placements each screen adds (a progress bar)
@@ -219,7 +244,7 @@ class Evaluator:
         self.local = np.c_[geometry.points, np.ones(task.n_points)] @ np.linalg.inv(task.T_base_box).T  # grid points in the box frame
         self.tables: list[ReachTable] = []
         if task.box_search.tilt == (0.0, 0.0) and abs(task.T_base_box[2, 2] - 1.0) < 1e-12:
-            tables = [ReachTable(task, robot, slot, *self._ranges()) for slot in self.slots]
+            tables = [ReachTable(task, robot, slot, *self._ranges(), workers) for slot in self.slots]
             self.tables = [t for t in tables if t.values[..., 0].any()] or tables[:1]  # a slot admissible nowhere in the region screens nothing
             self.alphas = task.lift_alpha + np.arange(0.0, 2 * np.pi - 1e-9, SCREEN_ALPHA)
             n = len(self.alphas)
@@ -251,15 +276,44 @@ class Evaluator:
         return float(margin[ok].min())
 
     def screen(self, offsets: np.ndarray) -> list[Candidate]:
-        """Screened placements for offsets ``(n, 6)`` (swept ones two at a time on threads)."""
+        """Screened placements for offsets ``(n, 6)``, counted."""
         offsets = np.atleast_2d(offsets)
+        w = processes(self.workers, len(offsets), SCREENS_PER_WORKER)
+        out = self._screened(offsets) if w == 1 else sum(in_processes(_screened, np.array_split(offsets, w), w, _start_worker, (self,)), [])
+        self._count(len(out))
+        return out
+
+    def _count(self, screens: int) -> None:
+        self.screens += screens
+        self.screened(screens)
+
+    def _screened(self, offsets: np.ndarray) -> list[Candidate]:
+        """Screened placements for offsets ``(n, 6)`` in this process (swept ones two at a time on threads), not counted."""
+        placed = [self._placed(offset) for offset in offsets]  # (not on threads: the overlap test moves the box in the one model)
         if self.tables:
-            out = [self._screen_table(offset) for offset in offsets]
+            return [overlapping or self._screen_table(offset, task, move) for offset, (task, move, overlapping) in zip(offsets, placed)]
+        with ThreadPoolExecutor(2) as pool:
+            return list(pool.map(lambda offset, p: p[2] or self._screen_sweep(offset, *p[:2]), offsets, placed))
+
+    def search(self, starts: list[Candidate], budget: int) -> list[Candidate]:
+        """The placements that pattern searches (:func:`_compass`) from each of ``starts`` screen,
+        at most ``budget`` each, in the order of ``starts``; counted."""
+        w = processes(self.workers, len(starts))
+        found = [_compass(self, start, budget) for start in starts] if w == 1 else in_processes(_searched, starts, w, _start_worker, (self, budget))
+        self._count(sum(len(f) for f in found))
+        return [c for f in found for c in f]
+
+    def evaluate(self, offsets: list[np.ndarray], done: Callable[[np.ndarray], None] = lambda offset: None) -> list[tuple[Candidate, OptimizeOutcome]]:
+        """:meth:`exact` of each placement of ``offsets``, counted; ``done(offset)`` as each arrives, in order."""
+        w = processes(self.workers, len(offsets))
+        if w > 1:
+            out = in_processes(_exact, offsets, w, _start_worker, (self,), done)
         else:
-            with ThreadPoolExecutor(2) as pool:
-                out = list(pool.map(self._screen_sweep, offsets))
-        self.screens += len(out)
-        self.screened(len(out))
+            out = []
+            for offset in offsets:
+                out.append(self.exact(offset))
+                done(offset)
+        self.exacts += len(out)
         return out
 
     def _placed(self, offset: np.ndarray) -> tuple[Task, float, Candidate | None]:
@@ -270,10 +324,7 @@ class Evaluator:
         overlapping = Candidate(tuple(offset), -1, -np.inf, move, False) if self.cell.box_overlaps(task.T_base_box) else None
         return task, move, overlapping
 
-    def _screen_table(self, offset: np.ndarray) -> Candidate:
-        task, move, overlapping = self._placed(offset)
-        if overlapping:
-            return overlapping
+    def _screen_table(self, offset: np.ndarray, task: Task, move: float) -> Candidate:
         C = task.T_base_box
         x, y, z = (self.local @ C.T)[:, :3].T
         r, phi = np.hypot(x, y), np.arctan2(y, x)
@@ -299,10 +350,7 @@ class Evaluator:
         worst = manip[ok_any].min() if self.objective == "manipulability" else best[ok_any].min()
         return Candidate(tuple(offset), int(ok_any.sum()), float(worst), move, False)
 
-    def _screen_sweep(self, offset: np.ndarray) -> Candidate:
-        task, move, overlapping = self._placed(offset)
-        if overlapping:
-            return overlapping
+    def _screen_sweep(self, offset: np.ndarray, task: Task, move: float) -> Candidate:
         geometry = LiftGeometry.from_task(task)
         points = np.arange(task.n_points)
         ok = np.zeros(task.n_points, bool)
@@ -317,8 +365,7 @@ class Evaluator:
         return Candidate(tuple(offset), int(ok.sum()), self._worst(ok, margin, q), move, False)
 
     def exact(self, offset: np.ndarray) -> tuple[Candidate, OptimizeOutcome]:
-        """The exact evaluation of one placement, and its optimised program."""
-        self.exacts += 1
+        """The exact evaluation of one placement, and its optimised program (not counted)."""
         task = placed_task(self.task, offset)
         move = move_size(self.task, offset)
         outcome = optimize_task(task, self.robot)
@@ -338,6 +385,18 @@ class Evaluator:
             margin = np.array([p.margin for p in program.points])
             value = self._worst(ok, margin, np.stack([p.q for p in program.points]))
         return Candidate(tuple(offset), int(ok.sum()), value, move, True), outcome
+
+
+def _screened(offsets: np.ndarray) -> list[Candidate]:
+    return _WORKER[0]._screened(offsets)
+
+
+def _searched(start: Candidate) -> list[Candidate]:
+    return _compass(*_WORKER[:1], start, *_WORKER[1:])
+
+
+def _exact(offset: np.ndarray) -> tuple[Candidate, OptimizeOutcome]:
+    return _WORKER[0].exact(offset)
 
 
 def motion_samples(task: Task, robot: Robot, program: Program, reach: np.ndarray) -> list[np.ndarray]:
@@ -394,8 +453,10 @@ def _free(task: Task) -> tuple[np.ndarray, np.ndarray]:
     return bounds, np.flatnonzero(bounds[:, 1] > bounds[:, 0])
 
 
-def _compass(evaluator: Evaluator, start: Candidate, bounds: np.ndarray, free: np.ndarray, objective: str, budget: int) -> list[Candidate]:
-    """Pattern search from ``start`` over the free axes (steps as fractions of each range)."""
+def _compass(evaluator: Evaluator, start: Candidate, budget: int) -> list[Candidate]:
+    """Pattern search from ``start`` over the free axes of the evaluator's region (steps as
+    fractions of each range), in this process: the placements it screened, at most about ``budget``."""
+    bounds, free = _free(evaluator.task)
     seen, current, step = [], start, FIRST_STEP
     span = bounds[free, 1] - bounds[free, 0]
     while step >= MIN_STEP and len(seen) < budget:
@@ -408,22 +469,23 @@ def _compass(evaluator: Evaluator, start: Candidate, bounds: np.ndarray, free: n
                     trials.append(offset)
         if not trials:
             break
-        results = evaluator.screen(np.array(trials))
+        results = evaluator._screened(np.array(trials))
         seen += results
-        best = best_of(results, objective)
-        if better(best, current, objective):
+        best = best_of(results, evaluator.objective)
+        if better(best, current, evaluator.objective):
             current = best
         else:
             step /= 2.0
     return seen
 
 
-def place_box(task: Task, robot: Robot) -> PlacementResult:
-    """Search the placement region of ``task`` (its ``[box.search]``) for the best box frame."""
+def place_box(task: Task, robot: Robot, workers: int | None = None) -> PlacementResult:
+    """Search the placement region of ``task`` (its ``[box.search]``) for the best box frame, on
+    ``workers`` processes (default: one per core; the outcome is the same for any number)."""
     start = time.perf_counter()
     search = task.box_search
     objective = search.objective
-    evaluator = Evaluator(task, robot, objective)
+    evaluator = Evaluator(task, robot, objective, workers)
     bounds, free = _free(task)
     home = np.clip(np.zeros(6), bounds[:, 0], bounds[:, 1])  # C0, or the region's point nearest to it
     size, starts, most = SEARCH[bool(evaluator.tables)]
@@ -436,8 +498,7 @@ def place_box(task: Task, robot: Robot) -> PlacementResult:
         design[:, free] = qmc.scale(sobol, bounds[free, 0], bounds[free, 1])
         screened += evaluator.screen(design)
         ranked = sorted(screened, key=lambda c: (c.admissible, c.objective, -c.move), reverse=True)
-        for first in ranked[:starts]:
-            screened += _compass(evaluator, first, bounds, free, objective, (most - len(screened)) // starts)
+        screened += evaluator.search(ranked[:starts], (most - len(screened)) // starts)  # the budget left, in equal shares
     finalists = []
     span = np.maximum(bounds[:, 1] - bounds[:, 0], 1e-12)
     for c in sorted(screened, key=lambda c: (c.admissible, c.objective, -c.move), reverse=True):
@@ -450,7 +511,8 @@ def place_box(task: Task, robot: Robot) -> PlacementResult:
     bar.close()
     evaluator.screened = lambda n: None  # (the maps screen more, after the search)
     offsets = [np.zeros(6)] + [np.array(c.offset) for c in finalists]
-    evaluated = [evaluator.exact(offset) for offset in tqdm(offsets, desc="place: optimise", unit="placement", disable=None, leave=False, file=sys.stderr)]
+    with tqdm(total=len(offsets), desc="place: optimise", unit="placement", disable=None, leave=False, file=sys.stderr) as bar:
+        evaluated = evaluator.evaluate(offsets, lambda offset: bar.update())
     before, before_outcome = evaluated[0]
     after, outcome = evaluated[0]
     for candidate, result in evaluated[1:]:
@@ -552,11 +614,11 @@ def placement_maps(evaluator: Evaluator, result: PlacementResult, size: int = MA
     return {"xy": (axes[0], axes[1], counts.reshape(X.shape), worst.reshape(X.shape)), "yaw": (yaw, yaw_counts, yaw_worst)}
 
 
-def run_place(task: Task, robot: Robot, out_dir: Path, text: str, plots: bool = True) -> tuple[PlacementResult, list[Path]]:
-    """Place the box and write, as one set, ``task.toml`` (``text``, the task file, with the new
-    box frame), ``program.json`` for it, ``placement.json`` and, with ``plots``, the search maps
-    and the reachability before and after."""
-    result = place_box(task, robot)
+def run_place(task: Task, robot: Robot, out_dir: Path, text: str, plots: bool = True, workers: int | None = None) -> tuple[PlacementResult, list[Path]]:
+    """Place the box (on ``workers`` processes, :func:`place_box`) and write, as one set,
+    ``task.toml`` (``text``, the task file, with the new box frame), ``program.json`` for it,
+    ``placement.json`` and, with ``plots``, the search maps and the reachability before and after."""
+    result = place_box(task, robot, workers)
     program_text = program_json(result.program)
     placed_text = placed_task_text(text, result.task, result.after.move)
     summary = json.dumps(placement_dict(result, task), indent=1) + "\n"

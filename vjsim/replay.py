@@ -39,8 +39,6 @@ neither end are held by the two strides as before.
 
 from __future__ import annotations
 
-import os
-import signal
 import sys
 from bisect import bisect_right
 from collections.abc import Iterator
@@ -71,7 +69,7 @@ from .program import Program, ProgramPoint
 from .robots import Robot
 from .scene import PARK, TUBES, CellModel, build_cell
 from .task import Task
-from .workers import in_processes
+from .workers import in_processes, processes
 
 MIN_STEP = 1e-5  # [m] the finest sampling accepted
 POINTS_PER_CHUNK = 200  # at most this many admissible points a range of points (~6 s at 100 x 100), taken as workers free up
@@ -644,9 +642,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     for i, point in enumerate(program.points):
         if not point.admissible:
             CHECKS["not_admissible"].run(point, None, reports[i])
-    if workers is None:
-        workers = 1 if given else max(1, min(os.cpu_count() or 1, len(admissible) // POINTS_PER_WORKER))
-    workers = max(1, min(workers, len(admissible)))
+    workers = processes(1 if given and workers is None else workers, len(admissible), POINTS_PER_WORKER if workers is None else 1)
     chunks = point_ranges(admissible, workers)
     geometry = LiftGeometry.from_task(task)
     progress = tqdm(total=len(admissible), desc="replay", unit="point", disable=None, file=sys.stderr)  # a bar on a terminal only
@@ -690,12 +686,9 @@ _WORKER: tuple[Program, Replayer] | None = None
 
 
 def _start_worker(program: Program, cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float) -> None:
-    """Worker initialiser: the program and the replayer (in ``cell``) of every range of this
-    process; signals are the parent's to handle (it terminates the workers)."""
+    """Worker initialiser: the program and the replayer (in ``cell``) of every range of this process."""
     global _WORKER
     _WORKER = program, Replayer(cell, robot, geometry, step)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _replay_points(chunk: list[int], program: Program | None = None, replayer: Replayer | None = None) -> list[PointReport]:

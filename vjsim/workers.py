@@ -11,11 +11,15 @@ and give what every item needs once per worker, through the initialiser (a large
 queue to terminated workers could block its feeder thread, and hang the exit: CPython gh-107219).
 Each worker runs numpy's BLAS on one thread: the workers already share the cores, and OpenBLAS
 threads of their own, spinning while they wait, took the KR 6 replay on 2 processes from 5.5 s to 9.8 s.
+Signals are the caller's to handle: a worker ignores SIGINT (a terminal's Ctrl-C reaches the whole
+process group) and dies at SIGTERM, which the caller sends.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
@@ -45,8 +49,16 @@ def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, i
     return results
 
 
+def processes(workers: int | None, items: int, least: int = 1) -> int:
+    """How many processes share ``items`` items of work: ``workers`` (default: one per core), at
+    most one per ``least`` items, at least one."""
+    return max(1, min(workers or os.cpu_count() or 1, items // max(least, 1)))
+
+
 def _start(initializer: Callable[..., None] | None, initargs: tuple) -> None:
-    """A worker's start: native thread pools (BLAS) on one thread, then ``initializer(*initargs)``."""
+    """A worker's start: the caller's signals, native thread pools (BLAS) on one thread, then ``initializer(*initargs)``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     threadpool_limits(1)
     if initializer is not None:
         initializer(*initargs)
