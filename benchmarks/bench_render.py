@@ -10,7 +10,10 @@ process, since MUJOCO_GL is fixed at import) it prints, in one run:
   4× multisampling, fine tessellation);
 - the same film of a 100 × 100 box over the same area (goal: the frame cost does not grow with
   the tube count);
-- with ``--timelapse`` the wall time of the whole-box time-lapse video (``vjsim render`` defaults).
+- with ``--timelapse`` the wall time of the whole-box time-lapse video (``vjsim render`` defaults);
+- the demo's two films (``row.mp4`` in real time, ``unload.mp4`` a time-lapse) made side by side on
+  one process each, against the same two made one after another in one process (a fresh child
+  each: a process that has drawn films one after another).
 """
 
 from __future__ import annotations
@@ -22,13 +25,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).parent))
 from machine import Steal  # noqa: E402
 
 
 def measure(timelapse: bool, frames: int = 120) -> None:
     import mujoco
-    import numpy as np
     from scaled import scaled_task
 
     from vjsim.pipeline import optimize_task
@@ -95,11 +99,39 @@ def measure(timelapse: bool, frames: int = 120) -> None:
         out.unlink()
 
 
+def films(side_by_side: bool) -> None:
+    """Wall time of the demo's two films of the paper box, side by side or one after another."""
+    import tempfile
+
+    from vjsim.exporters.sequence import build_sequence
+    from vjsim.pipeline import optimize_task
+    from vjsim.render import FilmJob, RenderOptions, render_films
+    from vjsim.robots import load_robot
+    from vjsim.task import builtin_task_path, load_task
+
+    task = load_task(builtin_task_path("paper_box"))
+    robot = load_robot(task.robot)
+    program = optimize_task(task, robot).program
+    statuses = ["passed" if p.admissible else "not_admissible" for p in program.points]
+    sequence = build_sequence(program, robot, progress=False)
+    row = int(np.argmax(np.array([p.admissible for p in program.points]).reshape(task.count).sum(axis=1))) * task.count[1]
+    with tempfile.TemporaryDirectory() as folder:
+        jobs = [FilmJob(Path(folder) / "row.mp4", RenderOptions(realtime=True, points=tuple(range(row, row + 8)), quiet=True)),
+                FilmJob(Path(folder) / "unload.mp4", RenderOptions(frames_per_motion=2, max_frames=600, quiet=True), Path(folder) / "stills")]  # fmt: skip
+        start = time.perf_counter()
+        frames = sum(s.frames for s in render_films(program, robot, statuses, jobs, sequence, workers=2 if side_by_side else 1))
+        print(f"{time.perf_counter() - start:.2f} {frames}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timelapse", action="store_true")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--films", choices=["side", "after"], help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.films:
+        films(args.films == "side")
+        return
     if args.child:
         with Steal() as steal:
             measure(args.timelapse)
@@ -110,6 +142,12 @@ def main() -> None:
         env.pop("PYOPENGL_PLATFORM", None)
         cmd = [sys.executable, __file__, "--child"] + (["--timelapse"] if args.timelapse else [])
         subprocess.run(cmd, env=env, check=True)
+    env = dict(os.environ, MUJOCO_GL="egl")
+    times = {}
+    for how in ("after", "side", "after", "side"):  # in turn, the better of two each
+        out = subprocess.run([sys.executable, __file__, "--films", how], env=env, check=True, capture_output=True, text=True).stdout.split()
+        times[how] = min(times.get(how, np.inf), float(out[0]))
+    print(f"egl: the demo's two films ({out[1]} frames) side by side {times['side']:.1f} s, one after another {times['after']:.1f} s ({times['after'] / times['side']:.2f}x)")
 
 
 if __name__ == "__main__":

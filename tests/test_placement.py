@@ -205,3 +205,17 @@ def test_run_places_the_box_first_when_the_task_has_a_search_region(tmp_path):
     assert [v * 1e3 for v in program.task.box_xyz] == pytest.approx(placement["C"]["xyz_mm"], abs=1e-9)
     report = json.loads((out / "report.json").read_text())
     assert code == (0 if report["passed"] else 1) and report["summary"]["passed"] == placement["after"]["admissible"]
+
+
+def test_the_placed_box_is_written_as_the_placement_optimised_it(small, tmp_path):
+    """`run` and the demo write the placement's own optimisation of the placed box: the program a
+    fresh optimisation gives, byte for byte; another task's is refused."""
+    from vjsim.pipeline import optimize_task, run_optimize
+    from vjsim.program import program_json
+
+    task, result = small
+    outcome = run_optimize(result.task, PAPER, tmp_path, plots=False, outcome=result.outcome)
+    assert (tmp_path / "program.json").read_text() == program_json(optimize_task(result.task, PAPER).program)
+    assert outcome.files == [tmp_path / "program.json"] and result.outcome.files == []  # (the placement's own is left as it was)
+    with pytest.raises(ValueError, match="not this task's"):
+        run_optimize(task, PAPER, tmp_path / "never", plots=False, outcome=result.outcome)

@@ -206,3 +206,63 @@ def test_overlay_text_set_from_glyphs_looks_like_pil_drawing_the_line():
     grey = np.full(alpha.shape[:2] + (3,), 0.5)
     mine, theirs = grey * (1 - alpha) + rgb / 255.0 * alpha, grey * (1 - pil[..., 3:]) + pil[..., :3] * pil[..., 3:]
     assert alpha.sum() > 500 and np.abs(mine - theirs).mean() < 0.01 and np.abs(mine - theirs).max() < 0.5
+
+
+FILMS = """
+import sys
+from pathlib import Path
+import vjsim.render as render
+from vjsim.program import read_program
+from vjsim.render import FilmJob, RenderOptions, render_films
+from vjsim.robots import load_robot
+
+folder, fault = Path(sys.argv[1]), sys.argv[2] == "fault"
+program = read_program(folder / "program.json")
+if fault:  # the time-lapse's stills fail after its video, while the other film is made
+    def write_stills(*args):
+        raise OSError("disk full")
+    render.write_stills = write_stills
+films = [FilmJob(folder / "row.mp4", RenderOptions(width=320, height=240, realtime=True, points=(1,), quiet=True)),
+         FilmJob(folder / "unload.mp4", RenderOptions(width=320, height=240, frames_per_motion=3, quiet=True), folder / "stills")]
+stats = render_films(program, load_robot(program.robot), ["passed", "failed", "not_admissible", "passed"], films, workers=2)
+print(render.Offscreen.made, [s.frames for s in stats])
+"""
+
+
+def _films(folder, program, fault=False, env=None):
+    folder.mkdir()
+    write_program(program, folder / "program.json")
+    return subprocess.run([sys.executable, "-c", FILMS, str(folder), "fault" if fault else "clean"], capture_output=True, text=True, env=env)
+
+
+def test_films_side_by_side_are_the_films_made_one_after_another(tmp_path, film_program, egl):
+    """Two films on two processes, each with its own context, forked from one that drew nothing:
+    the same files, byte for byte, as the two made one after another in this process."""
+    env = dict(os.environ, MUJOCO_GL="egl")
+    env.pop("PYOPENGL_PLATFORM", None)
+    result = _films(tmp_path / "two", film_program, env=env)
+    assert result.returncode == 0, result.stderr
+    made, frames = result.stdout.split(" ", 1)
+    assert made == "False"  # every frame was drawn in the workers
+    from vjsim.render import FilmJob, render_films
+
+    one = tmp_path / "one"
+    films = [FilmJob(one / "row.mp4", RenderOptions(width=320, height=240, realtime=True, points=(1,), quiet=True)),
+             FilmJob(one / "unload.mp4", dataclasses.replace(SMALL, frames_per_motion=3), one / "stills")]  # fmt: skip
+    one.mkdir()
+    stats = render_films(film_program, load_robot(film_program.robot), ["passed", "failed", "not_admissible", "passed"], films, workers=1)
+    assert frames.strip() == str([s.frames for s in stats]) and stats[0].frames > 30
+    names = ["row.mp4", "unload.mp4", "stills/first_frame.png", "stills/overview.png"]
+    assert sorted(str(p.relative_to(one)) for p in one.rglob("*") if p.is_file()) == sorted(names)
+    for name in names:
+        assert (tmp_path / "two" / name).read_bytes() == (one / name).read_bytes(), name
+
+
+def test_films_are_written_as_one_set(tmp_path, film_program, egl):
+    """One film's stills fail after its video, while the other film is made on the other process:
+    the error comes back, and neither film, nor the stills folder, nor a temporary file is left."""
+    env = dict(os.environ, MUJOCO_GL="egl")
+    env.pop("PYOPENGL_PLATFORM", None)
+    result = _films(tmp_path / "films", film_program, fault=True, env=env)
+    assert result.returncode == 1 and "OSError: disk full" in result.stderr, result.stderr
+    assert sorted(p.name for p in (tmp_path / "films").iterdir()) == ["program.json"]

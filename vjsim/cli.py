@@ -377,9 +377,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     robot = load_robot(task.robot)
     options = _render_options(args, task.n_points) if backend is not None else None  # checked before any work
     out_dir = prepare_output_dir(args.out, "--out")
-    if task.box_search is not None:  # the placement stage first: the rest runs on the placed box
-        task = _place(task, robot, prepare_output_dir(out_dir / "placement", "--out"), not args.no_plots, workers).task
-    outcome = run_task(task, robot, out_dir, not args.no_plots, step, clearance, workers, optimized=_print_optimize)
+    placed = None
+    if task.box_search is not None:  # the placement stage first: the rest runs on the placed box, as optimised there
+        placed = _place(task, robot, prepare_output_dir(out_dir / "placement", "--out"), not args.no_plots, workers).outcome
+        task = placed.program.task
+    outcome = run_task(task, robot, out_dir, not args.no_plots, step, clearance, workers, _print_optimize, placed)
     optimized, validated = outcome.optimized, outcome.validated
     _print_validate(validated, outcome.validate_seconds)
     if backend is None:
@@ -442,7 +444,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"vjsim demo: the seed paper's box ({task.count[0]} x {task.count[1]} tubes, {task.robot}) through every stage, into {out}")
     placement = _place(task, robot, prepare_output_dir(out / "placement", "--out"), plots=True)
     task = placement.task
-    outcome = run_task(task, robot, out)
+    outcome = run_task(task, robot, out, outcome=placement.outcome)
     optimized, validated, t_validate = outcome.optimized, outcome.validated, outcome.validate_seconds
     program = optimized.program
     sequence = build_sequence(program, robot, progress=not args.quiet)  # the validated cycle, planned once for the export and the films
@@ -450,7 +452,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     files = optimized.files + validated.files + krl
     video = f"skipped: {skipped}"
     if backend is not None:
-        from .render import RenderOptions, render_video
+        from .render import FilmJob, RenderOptions, render_films
 
         statuses = point_statuses(validated.report)
         ok = np.array([p.admissible for p in program.points]).reshape(task.count)
@@ -458,8 +460,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         first, filmed = k * task.count[1], min(DEMO_TUBES, task.count[1])
         row = RenderOptions(realtime=True, points=tuple(range(first, first + filmed)), quiet=args.quiet)
         box = RenderOptions(frames_per_motion=2, max_frames=600, quiet=args.quiet)
-        frames = render_video(program, robot, statuses, out / "row.mp4", row, sequence=sequence).frames
-        frames += render_video(program, robot, statuses, out / "unload.mp4", box, out / "stills", sequence).frames
+        films = [FilmJob(out / "row.mp4", row), FilmJob(out / "unload.mp4", box, out / "stills")]
+        frames = sum(stats.frames for stats in render_films(program, robot, statuses, films, sequence))  # side by side, one process each
         files += [out / "row.mp4", out / "unload.mp4", out / "stills" / "first_frame.png", out / "stills" / "overview.png"]
         video = f"{frames} frames with MUJOCO_GL={backend}: {filmed} tubes of row {k} in real time (row.mp4), the whole box as a time-lapse (unload.mp4)"
     summary = validated.report["summary"]

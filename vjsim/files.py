@@ -13,7 +13,7 @@ import contextlib
 import os
 import re
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from .errors import InputError
@@ -41,15 +41,24 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 def write_set(writers: dict[Path, Callable[[Path], None]]) -> list[Path]:
     """Write a set of files that belong together: each writer fills the temporary path it is
-    given; only when all succeeded are they renamed to their targets (dict order). On any error
-    or interrupt no target is touched and every temporary file is removed. Returns the targets."""
-    with contextlib.ExitStack() as stack:
-        temporary = {target: stack.enter_context(_temporary(Path(target))) for target in writers}
+    given (:func:`file_set`). Returns the targets."""
+    with file_set(writers) as temporary:
         for target, write in writers.items():
             write(temporary[target])
+    return list(writers)
+
+
+@contextlib.contextmanager
+def file_set(targets: Iterable[Path]) -> Iterator[dict[Path, Path]]:
+    """Yield a temporary path beside each of ``targets`` (target → temporary), for the caller to
+    fill in any order, in any process; only when the block succeeded are they renamed to their
+    targets (in order). On any error or interrupt no target is touched and every temporary file
+    is removed."""
+    with contextlib.ExitStack() as stack:
+        temporary = {target: stack.enter_context(_temporary(Path(target))) for target in targets}
+        yield temporary
         for target, tmp in temporary.items():
             os.replace(tmp, target)
-    return list(writers)
 
 
 @contextlib.contextmanager

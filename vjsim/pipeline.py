@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -108,9 +108,13 @@ def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = N
     return OptimizeOutcome(build_program(task, geometry, solution, before), before, seconds)
 
 
-def run_optimize(task: Task, robot: Robot, out_dir: Path, plots: bool = True) -> OptimizeOutcome:
-    """Optimise and write ``out_dir/program.json`` and, unless ``plots`` is False, the four PNGs."""
-    outcome = optimize_task(task, robot)
+def run_optimize(task: Task, robot: Robot, out_dir: Path, plots: bool = True, outcome: OptimizeOutcome | None = None) -> OptimizeOutcome:
+    """Optimise and write ``out_dir/program.json`` and, unless ``plots`` is False, the four PNGs.
+    ``outcome``: this task's optimisation where the caller has it already (the placement's of the
+    placed box, :func:`vjsim.placement.place_box`), else it is optimised here."""
+    outcome = optimize_task(task, robot) if outcome is None else replace(outcome, files=list(outcome.files))
+    if outcome.program.task != task:
+        raise ValueError("the outcome given is not this task's optimisation")
     program = outcome.program
     text = program_json(program)
     writers = {out_dir / "program.json": lambda path: path.write_text(text, encoding="utf-8")}
@@ -182,10 +186,11 @@ class RunOutcome:
 
 
 def run_task(task: Task, robot: Robot, out_dir: Path, plots: bool = True, step: float = 1e-3, clearance: float | None = None,
-             workers: int | None = None, optimized: Callable[[OptimizeOutcome], None] | None = None) -> RunOutcome:  # fmt: skip
-    """Optimise ``task`` into ``out_dir`` (program.json and plots), then validate the program there
-    (report.json, junit.xml); ``optimized`` is called between the stages (to report progress)."""
-    first = run_optimize(task, robot, out_dir, plots=plots)
+             workers: int | None = None, optimized: Callable[[OptimizeOutcome], None] | None = None, outcome: OptimizeOutcome | None = None) -> RunOutcome:  # fmt: skip
+    """Optimise ``task`` into ``out_dir`` (program.json and plots; ``outcome``: its optimisation
+    where the caller has it, :func:`run_optimize`), then validate the program there (report.json,
+    junit.xml); ``optimized`` is called between the stages (to report progress)."""
+    first = run_optimize(task, robot, out_dir, plots, outcome)
     if optimized is not None:
         optimized(first)
     start = time.perf_counter()

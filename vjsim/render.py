@@ -17,8 +17,10 @@ imported, as it imports mujoco.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -32,13 +34,14 @@ from .cameras import CAMERAS
 from .cycle import Trajectory
 from .errors import EnvironmentUnsupported, InputError
 from .exporters.sequence import MotionSequence, build_sequence
-from .files import atomic_path
+from .files import file_set
 from .geometry import wrap_angle
 from .program import Program
 from .report import FAILED, NOT_ADMISSIBLE, PASSED
 from .robots import Robot
 from .scene import PARK, TUBE_FACES, CellModel, build_cell
 from .task import Task
+from .workers import Count, following, in_processes, processes
 
 STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
 STATUS_TEXT = {PASSED: "PASSED", FAILED: "FAILED", NOT_ADMISSIBLE: "NOT ADMISSIBLE"}
@@ -89,8 +92,11 @@ class Offscreen:
     :func:`configure_model`): its own context (``mujoco.GLContext``, ``MjrContext``), so that meshes
     changed in the model can be uploaded (``mujoco.Renderer`` keeps its context private)."""
 
+    made = False  # whether this process has made a context (then it must not fork a child that draws)
+
     def __init__(self, model: mujoco.MjModel, width: int, height: int):
         self.model = model
+        Offscreen.made = True
         try:
             self.gl = mujoco.GLContext(width, height)
             self.gl.make_current()
@@ -207,21 +213,24 @@ class Film:
         changes the point, and two of its three lines, at nearly every frame)."""
         y = 6
         for line in lines:
-            rgb, alpha = self._line(*line)
-            h, w = rgb.shape[:2]
+            keep, add = self._line(*line)
+            h, w = keep.shape[:2]
             h, w = min(h, image.shape[0] - y), min(w, image.shape[1] - 8)
             if h > 0 and w > 0:
                 region = image[y : y + h, 8 : 8 + w]
-                region[:] = (region * (1 - alpha[:h, :w]) + rgb[:h, :w] * alpha[:h, :w]).astype(np.uint8)
+                region[:] = region * keep[:h, :w] + add[:h, :w]
             y += int(self.font.size * 1.3)
 
     def _line(self, text: str, colour: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """One line of overlay text, outlined in black: its RGB ``(h, w, 3)`` and alpha ``(h, w, 1)``."""
+        """One line of overlay text, outlined in black, to lay over a picture as ``picture · keep + add``:
+        ``keep`` = 1 − alpha ``(h, w, 1)`` and ``add`` = RGB · alpha ``(h, w, 3)`` (float32: a frame's
+        overlay costs a third of the same in float64)."""
         key = (text, colour)
         if key not in self._lines:
             if len(self._lines) > 256:
                 self._lines.clear()
-            self._lines[key] = self.lettering.line(text, colour)
+            rgb, alpha = self.lettering.line(text, colour)
+            self._lines[key] = (1.0 - alpha).astype(np.float32), (rgb * alpha).astype(np.float32)
         return self._lines[key]
 
     def show_tube(self, index: int, visible: bool) -> None:
@@ -354,44 +363,116 @@ def check_video_path(path: Path) -> Path:
 
 
 def _writer(path: Path, fps: int):
-    """An imageio writer for an .mp4 (H.264, yuv420p) or .gif path."""
+    """An imageio writer for an .mp4 (H.264, yuv420p; x264's *veryfast* preset, which takes two thirds
+    of the default's time for a file ~10 % larger) or .gif path."""
     if path.suffix.lower() == ".mp4":
-        return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2)
+        return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2, ffmpeg_params=["-preset", "veryfast"])
     return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
+
+
+@dataclass(frozen=True)
+class FilmJob:
+    """One film of a program: the video ``out`` (.mp4 or .gif), how it is filmed, and the folder
+    of its stills (:data:`STILLS`; None: none)."""
+
+    out: Path
+    options: RenderOptions
+    stills: Path | None = None
+
+    def paths(self) -> list[Path]:
+        """The files it writes: the video, then the stills."""
+        return [Path(self.out)] + ([] if self.stills is None else [Path(self.stills) / name for name in STILLS])
 
 
 def render_video(program: Program, robot: Robot, statuses: list[str], out: Path, options: RenderOptions, stills: Path | None = None,
                  sequence: MotionSequence | None = None) -> RenderStats:  # fmt: skip
-    """Film the selected points of ``program`` (for its ``robot``) into ``out`` (.mp4 or .gif), atomically; optional stills.
+    """Film the selected points of ``program`` (for its ``robot``) into ``out`` (.mp4 or .gif),
+    with stills in the folder ``stills`` (optional), here: :func:`render_films` of one film."""
+    return render_films(program, robot, statuses, [FilmJob(out, options, stills)], sequence, workers=1)[0]
+
+
+def render_films(program: Program, robot: Robot, statuses: list[str], films: Sequence[FilmJob], sequence: MotionSequence | None = None,
+                 workers: int | None = None) -> list[RenderStats]:  # fmt: skip
+    """Film each of ``films`` of ``program`` (for its ``robot``, each point's tube in the colour of
+    its result ``statuses``), their videos and stills written as one set (:func:`~vjsim.files.file_set`).
+
     ``sequence``: the program's motion sequence, where the caller has planned it already (default:
-    planned here, up to the last selected point)."""
-    out = check_video_path(out)
-    cell = film_cell(program.task, robot, statuses)
+    planned here, up to the last point that a film selects). ``workers`` processes (default: one per
+    film, at most one per core) film side by side, each with an OpenGL context of its own: forked,
+    so only while this process has made none (a child would inherit it, and Mesa deadlocked two
+    children so made); after a film in this process, the films are made one after another here.
+    """
+    films = [replace(film, out=check_video_path(film.out)) for film in films]
+    quiet = all(film.options.quiet for film in films)
     if sequence is None:
-        last = len(program.points) if options.points is None else max(options.points, default=-1) + 1
-        sequence = build_sequence(replace(program, points=program.points[:last]), robot, progress=not options.quiet)
-    shots = plan_shots(sequence, cell, options)
-    if not shots:
+        last = max(len(program.points) if f.options.points is None else max(f.options.points, default=-1) + 1 for f in films)
+        sequence = build_sequence(replace(program, points=program.points[:last]), robot, progress=not quiet)
+    cell = film_cell(program.task, robot, statuses)
+    shots = [plan_shots(sequence, cell, film.options) for film in films]
+    if not all(shots):
         raise InputError("no frames: the selected points have no motions", key="points")
-    film = Film(cell, options)
+    folders = [Path(film.stills) for film in films if film.stills is not None and not Path(film.stills).exists()]
+    for film in films:
+        if film.stills is not None:
+            Path(film.stills).mkdir(parents=True, exist_ok=True)
+    w = 1 if Offscreen.made else processes(workers, len(films))
+    bar = tqdm(total=sum(map(len, shots)), desc=f"rendering {', '.join(film.out.name for film in films)}", unit="frame", disable=True if quiet else None, file=sys.stderr)
+    try:
+        with file_set(path for film in films for path in film.paths()) as temporary:
+            jobs = [([temporary[path] for path in film.paths()], film.options, frames) for film, frames in zip(films, shots)]
+            if w == 1:
+                stats = [_shoot(job, program, robot, statuses, bar.update) for job in jobs]
+            else:
+                frames = Count()
+                with following(frames, bar):
+                    stats = in_processes(_shoot_in_worker, range(len(jobs)), w, _start_worker, (jobs, program, robot, statuses, frames))
+    except BaseException:
+        for folder in folders:  # (made for stills that never came)
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+    finally:
+        bar.close()
+    return stats
+
+
+STILLS = ("first_frame.png", "overview.png")
+_WORKER: tuple = ()  # a film worker's jobs, program, robot, statuses and frame count
+
+
+def _start_worker(*state) -> None:
+    global _WORKER
+    _WORKER = state
+
+
+def _shoot_in_worker(k: int) -> RenderStats:
+    jobs, program, robot, statuses, frames = _WORKER
+    return _shoot(jobs[k], program, robot, statuses, frames.add)
+
+
+def _shoot(job: tuple[list[Path], RenderOptions, list[_Shot]], program: Program, robot: Robot, statuses: list[str], progress: Callable[[int], object]) -> RenderStats:
+    """Film ``job`` (its paths: the video, then the stills if any; its options; its frames) in
+    this process, in a cell of its own; ``progress(1)`` after each frame."""
+    paths, options, shots = job
+    film = Film(film_cell(program.task, robot, statuses), options)
     start = time.perf_counter()
     try:
         first, done = None, 0  # tubes of points before ``done`` have been handled
-        with atomic_path(out) as tmp:
-            writer = _writer(tmp, options.fps)
-            try:
-                for n, shot in enumerate(tqdm(shots, desc=f"rendering {out.name}", unit="frame", disable=True if options.quiet else None, file=sys.stderr)):
-                    for index in range(done, shot.point):  # unloaded: passed tubes leave the box, failed ones stay, red
-                        film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
-                    done = max(done, shot.point)
-                    film.show_tube(shot.point, not shot.gripped)
-                    image = film.frame(shot.q, shot.tube, _overlay(program, statuses, shot.point), n / max(len(shots) - 1, 1), statuses[shot.point], shot.opening)
-                    writer.append_data(image)
-                    first = image if first is None else first
-            finally:
-                writer.close()
-        if stills is not None:
-            write_stills(program, robot, statuses, stills, options, first)
+        writer = _writer(paths[0], options.fps)
+        try:
+            for n, shot in enumerate(shots):
+                for index in range(done, shot.point):  # unloaded: passed tubes leave the box, failed ones stay, red
+                    film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
+                done = max(done, shot.point)
+                film.show_tube(shot.point, not shot.gripped)
+                image = film.frame(shot.q, shot.tube, _overlay(program, statuses, shot.point), n / max(len(shots) - 1, 1), statuses[shot.point], shot.opening)
+                writer.append_data(image)
+                first = image if first is None else first
+                progress(1)
+        finally:
+            writer.close()
+        if len(paths) > 1:
+            write_stills(program, robot, statuses, paths[1:], options, first)
     finally:
         film.close()
     return RenderStats(len(shots), time.perf_counter() - start)
@@ -408,10 +489,9 @@ def _turned_away(cell: CellModel) -> np.ndarray:
     return q
 
 
-def write_stills(program: Program, robot: Robot, statuses: list[str], folder: Path, options: RenderOptions, first: np.ndarray) -> list[Path]:
-    """``first_frame.png`` and ``overview.png`` (the whole box from above, every tube in its result's colour)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = [folder / "first_frame.png", folder / "overview.png"]
+def write_stills(program: Program, robot: Robot, statuses: list[str], paths: Sequence[Path], options: RenderOptions, first: np.ndarray) -> None:
+    """The stills (:data:`STILLS`) into ``paths``: the film's ``first`` frame and an overview (the
+    whole box from above, every tube in its result's colour)."""
     film = Film(film_cell(program.task, robot, statuses), replace(options, camera="top"))
     try:
         counts = {s: statuses.count(s) for s in STATUS_TEXT}
@@ -422,6 +502,4 @@ def write_stills(program: Program, robot: Robot, statuses: list[str], folder: Pa
     finally:
         film.close()
     for path, image in zip(paths, (first, overview)):
-        with atomic_path(path) as tmp:
-            imageio.imwrite(tmp, image, format="PNG")
-    return paths
+        imageio.imwrite(path, image, format="PNG")

@@ -17,22 +17,24 @@ process group) and dies at SIGTERM, which the caller sends.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
 
 def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, initializer: Callable[..., None] | None = None, initargs: tuple = (),
                  done: Callable[[Any], None] | None = None) -> list[Any]:  # fmt: skip
     """``[fn(item) for item in items]`` on ``workers`` processes, each started with
     ``initializer(*initargs)``; ``done(item)`` is called as each result arrives, in order (a progress bar)."""
-    context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start, initargs=(initializer, initargs))
+    pool = ProcessPoolExecutor(workers, mp_context=_context(), initializer=_start, initargs=(initializer, initargs))
     try:
         futures = [pool.submit(fn, item) for item in items]  # (not pool.map: its generator, interrupted, cancels the futures that the executor then fails to fail, with a traceback)
         results = []
@@ -47,6 +49,45 @@ def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, i
         pool.shutdown()  # (the executor finds its workers gone and fails every future; cancelling them first made it trip over the cancelled ones, and hang)
         raise
     return results
+
+
+def _context():
+    return multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+
+
+class Count:
+    """A count that workers add to and the caller reads while they work (a progress bar): give it
+    to them through the pool's initialiser, where they inherit it."""
+
+    def __init__(self):
+        self._shared = _context().Value("q", 0)
+
+    def add(self, n: int) -> None:
+        with self._shared.get_lock():
+            self._shared.value += n
+
+    @property
+    def value(self) -> int:
+        return self._shared.value
+
+
+@contextlib.contextmanager
+def following(count: Count, bar: tqdm, period: float = 0.25) -> Iterator[None]:
+    """While the block runs, a thread moves ``bar`` on to ``count`` every ``period`` [s]; and once after."""
+    stop = threading.Event()
+
+    def follow() -> None:
+        while not stop.wait(period):
+            bar.update(count.value - bar.n)
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        bar.update(count.value - bar.n)
 
 
 def processes(workers: int | None, items: int, least: int = 1) -> int:
