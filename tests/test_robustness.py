@@ -282,6 +282,51 @@ def test_a_signal_stops_a_replay_on_worker_processes(tmp_path, program_file, sig
     assert list(out.iterdir()) == []
 
 
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("stage", ["placement", "films"])
+def test_sigterm_stops_the_demo_on_its_worker_processes(tmp_path, stage, egl):
+    """SIGTERM while the placement's workers search, or while the two films are made side by
+    side: exit 143 with one line, no worker left running, and nothing of that stage written (the
+    films' temporary files gone, no stills folder)."""
+    out = tmp_path / "demo"
+    process = subprocess.Popen([sys.executable, "-m", "vjsim", "demo", "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def started() -> bool:
+        if stage == "placement":  # (after the OpenGL probe, a child of its own)
+            return (out / "placement").is_dir()
+        return out.is_dir() and any(p.name.startswith((".row.", ".unload.")) for p in out.iterdir())
+
+    deadline, workers = time.time() + 120, []
+    while time.time() < deadline and process.poll() is None and not (workers and started()):
+        time.sleep(0.05)
+        workers = _children(process.pid)
+    assert process.poll() is None and workers and started(), f"the demo never reached its {stage}"
+    time.sleep(0.3)
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 143, err
+    assert err.strip().splitlines() == ["vjsim demo: terminated"]
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.05)
+    assert not any(_alive(w) for w in workers)
+    if stage == "placement":
+        assert [p.name for p in out.iterdir()] == ["placement"] and list((out / "placement").iterdir()) == []
+    else:
+        names = {p.name for p in out.iterdir()}
+        assert "report.json" in names and not names & {"row.mp4", "unload.mp4", "stills"} and not any(n.startswith(".") for n in names), names
+
+
 def test_interrupted_render_leaves_no_file(tmp_path, program_file, egl):
     out = tmp_path / "video"
     out.mkdir()

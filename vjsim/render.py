@@ -18,7 +18,9 @@ imported, as it imports mujoco.
 from __future__ import annotations
 
 import contextlib
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -366,7 +368,7 @@ def _writer(path: Path, fps: int):
     """An imageio writer for an .mp4 (H.264, yuv420p; x264's *veryfast* preset, which takes two thirds
     of the default's time for a file ~10 % larger) or .gif path."""
     if path.suffix.lower() == ".mp4":
-        return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2, ffmpeg_params=["-preset", "veryfast"])
+        return imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", quality=7, macro_block_size=2, ffmpeg_params=["-preset", "veryfast"], ffmpeg_log_level="error")
     return imageio.get_writer(path, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
 
 
@@ -440,9 +442,18 @@ STILLS = ("first_frame.png", "overview.png")
 _WORKER: tuple = ()  # a film worker's jobs, program, robot, statuses and frame count
 
 
+_STOPPED = threading.Event()  # a film worker was told to stop (SIGTERM)
+
+
 def _start_worker(*state) -> None:
+    """A film worker's start: its jobs; SIGTERM (the caller stopping it) stops the film at the next
+    frame, so that its encoder is closed, and done with the temporary file, before the caller
+    removes it (a worker killed outright left ffmpeg to open the file anew after the caller's
+    cleanup; an exception raised in the handler could land in the fork that starts ffmpeg, where
+    Python prints and drops it)."""
     global _WORKER
     _WORKER = state
+    signal.signal(signal.SIGTERM, lambda signum, frame: _STOPPED.set())
 
 
 def _shoot_in_worker(k: int) -> RenderStats:
@@ -461,6 +472,8 @@ def _shoot(job: tuple[list[Path], RenderOptions, list[_Shot]], program: Program,
         writer = _writer(paths[0], options.fps)
         try:
             for n, shot in enumerate(shots):
+                if _STOPPED.is_set():
+                    raise KeyboardInterrupt
                 for index in range(done, shot.point):  # unloaded: passed tubes leave the box, failed ones stay, red
                     film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
                 done = max(done, shot.point)
