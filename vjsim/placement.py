@@ -153,10 +153,11 @@ class ReachTable:
     table's lift at α_t = α − yaw + φ − φ_t turned by φ − φ_t, so only joint 1's limits and the
     open fingers' clearance to the neighbouring tubes (which depends on α in the box alone) are
     left to check. ``values`` ``(nr, nz, nα, 4)``: admissible (1/0), margin [rad], the lift's
-    smallest Yoshikawa measure [m³] and joint 1 [rad] (constant along a vertical lift).
+    smallest Yoshikawa measure [m³] and joint 1 [rad] (constant along a vertical lift). Its lifts
+    are evaluated on ``workers`` processes (default: one per core), by blocks of :data:`BLOCK`.
     """
 
-    def __init__(self, task: Task, robot: Robot, slot: int, r_range: tuple[float, float], z_range: tuple[float, float], workers: int | None = 1):
+    def __init__(self, task: Task, robot: Robot, slot: int, r_range: tuple[float, float], z_range: tuple[float, float], workers: int | None = None):
         self.robot = robot
         p = robot.opw
         centre = 0.5 * (robot.lower[0] + robot.upper[0])
@@ -392,7 +393,8 @@ def _screened(offsets: np.ndarray) -> list[Candidate]:
 
 
 def _searched(start: Candidate) -> list[Candidate]:
-    return _compass(*_WORKER[:1], start, *_WORKER[1:])
+    evaluator, budget = _WORKER
+    return _compass(evaluator, start, budget)
 
 
 def _exact(offset: np.ndarray) -> tuple[Candidate, OptimizeOutcome]:

@@ -47,6 +47,7 @@ from .workers import Count, following, in_processes, processes
 
 STATUS_RGBA = {PASSED: (0.25, 0.75, 0.35, 1.0), FAILED: (0.9, 0.15, 0.1, 1.0), NOT_ADMISSIBLE: (0.55, 0.55, 0.6, 1.0)}
 STATUS_TEXT = {PASSED: "PASSED", FAILED: "FAILED", NOT_ADMISSIBLE: "NOT ADMISSIBLE"}
+STILLS = ("first_frame.png", "overview.png")  # a film's stills: its first frame, and the whole box from above
 _RND_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
 
@@ -438,10 +439,7 @@ def render_films(program: Program, robot: Robot, statuses: list[str], films: Seq
     return stats
 
 
-STILLS = ("first_frame.png", "overview.png")
 _WORKER: tuple = ()  # a film worker's jobs, program, robot, statuses and frame count
-
-
 _STOPPED = threading.Event()  # a film worker was told to stop (SIGTERM)
 
 

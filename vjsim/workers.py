@@ -13,7 +13,8 @@ queue to terminated workers could block its feeder thread, and hang the exit: CP
 Each worker runs numpy's BLAS on one thread: the workers already share the cores, and OpenBLAS
 threads of their own, spinning while they wait, took the KR 6 replay on 2 processes from 5.5 s to 9.8 s.
 Signals are the caller's to handle: a worker ignores SIGINT (a terminal's Ctrl-C reaches the whole
-process group) and dies at SIGTERM, which the caller sends.
+process group) and dies at SIGTERM, which the caller sends (an initialiser may stop more gently:
+the films' close their encoder first).
 """
 
 from __future__ import annotations
