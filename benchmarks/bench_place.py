@@ -6,7 +6,8 @@ method's time, evaluations, admissible points and worst margin of its best place
 evaluated: the full optimiser, the arm checked against the cell), and the reach table's cost.
 The baselines are what a user does without the search: move the box, run the optimiser, keep
 the best, each given the time of ``vjsim place`` on one process per core, whose speed against one
-process (and that both search alike) is printed too. ``--auto`` runs the task with ``config = "auto"`` (every slot per point).
+process (the better of two runs each, in turn; and that both search alike) is printed too.
+``--auto`` runs the task with ``config = "auto"`` (every slot per point).
 
 Goal (issue 13): every point admissible with the larger worst margin, in under 30 s on 2 cores.
 """
@@ -45,13 +46,13 @@ def main() -> None:
     region = ", ".join(f"{name} [{lo * scale:g}, {hi * scale:g}]" for name, scale, (lo, hi) in zip(("x", "y", "z", "yaw", "tilt x", "tilt y"), (1e3, 1e3, 1e3, *[np.degrees(1.0)] * 3), bounds) if hi > lo)
     print(f"{task.name}: {task.n_points} points, config {'auto' if task.config is None else task.config}, region {region} (mm, deg)")
 
-    start = time.perf_counter()
-    result = place_box(task, robot)
-    budget = time.perf_counter() - start
+    seconds, results = {None: np.inf, 1: np.inf}, {}
+    for workers in (None, 1, None, 1):  # one per core and one process, in turn, the better of two each: this machine's speed drifts within minutes
+        start = time.perf_counter()
+        results[workers] = place_box(task, robot, workers=workers)
+        seconds[workers] = min(seconds[workers], time.perf_counter() - start)
+    result, alone, budget, serial = results[None], results[1], seconds[None], seconds[1]
     rows = [_row("vjsim place", budget, f"{result.screens} screened + {result.exacts} exact", result.after, task.n_points)]
-    start = time.perf_counter()
-    alone = place_box(task, robot, workers=1)
-    serial = time.perf_counter() - start
     rows.append(_row("  1 process", serial, f"{alone.screens} screened + {alone.exacts} exact", alone.after, task.n_points))
     same = (alone.before, alone.after, alone.screened) == (result.before, result.after, result.screened)
 
