@@ -165,7 +165,8 @@ def _cmd_place(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
-    from .study import default_workers, dry_run, load_study, local_cluster, run_study, write_results
+    from .study import dry_run, load_study, local_cluster, run_study, write_results
+    from .workers import default_workers
 
     study = load_study(args.study)
     if args.workers is not None and args.workers < 1:

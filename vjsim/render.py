@@ -244,7 +244,9 @@ class Film:
             self.changed.add((drawn.upload, drawn.show(self.cell.model, index, visible)))
 
     def close(self) -> None:
+        """Free the OpenGL context, and show every tube of the cell again (another film may start on it)."""
         self.screen.close()
+        self.cell.drawn_tubes.restore(self.cell.model)
 
 
 class Lettering:
@@ -424,11 +426,11 @@ def render_films(program: Program, robot: Robot, statuses: list[str], films: Seq
         with file_set(path for film in films for path in film.paths()) as temporary:
             jobs = [([temporary[path] for path in film.paths()], film.options, frames) for film, frames in zip(films, shots)]
             if w == 1:
-                stats = [_shoot(job, program, robot, statuses, bar.update) for job in jobs]
-            else:
+                stats = [_shoot(job, program, cell, statuses, bar.update) for job in jobs]
+            else:  # (each worker films in its own copy of the cell)
                 frames = Count()
                 with following(frames, bar):
-                    stats = in_processes(_shoot_in_worker, range(len(jobs)), w, _start_worker, (jobs, program, robot, statuses, frames))
+                    stats = in_processes(_shoot_in_worker, range(len(jobs)), w, _start_worker, (jobs, program, cell, statuses, frames))
     except BaseException:
         for folder in folders:  # (made for stills that never came)
             with contextlib.suppress(OSError):
@@ -439,7 +441,7 @@ def render_films(program: Program, robot: Robot, statuses: list[str], films: Seq
     return stats
 
 
-_WORKER: tuple = ()  # a film worker's jobs, program, robot, statuses and frame count
+_WORKER: tuple = ()  # a film worker's jobs, program, cell, statuses and frame count
 _STOPPED = threading.Event()  # a film worker was told to stop (SIGTERM)
 
 
@@ -455,15 +457,15 @@ def _start_worker(*state) -> None:
 
 
 def _shoot_in_worker(k: int) -> RenderStats:
-    jobs, program, robot, statuses, frames = _WORKER
-    return _shoot(jobs[k], program, robot, statuses, frames.add)
+    jobs, program, cell, statuses, frames = _WORKER
+    return _shoot(jobs[k], program, cell, statuses, frames.add)
 
 
-def _shoot(job: tuple[list[Path], RenderOptions, list[_Shot]], program: Program, robot: Robot, statuses: list[str], progress: Callable[[int], object]) -> RenderStats:
+def _shoot(job: tuple[list[Path], RenderOptions, list[_Shot]], program: Program, cell: CellModel, statuses: list[str], progress: Callable[[int], object]) -> RenderStats:
     """Film ``job`` (its paths: the video, then the stills if any; its options; its frames) in
-    this process, in a cell of its own; ``progress(1)`` after each frame."""
+    this process, in ``cell`` (a :func:`film_cell`); ``progress(1)`` after each frame."""
     paths, options, shots = job
-    film = Film(film_cell(program.task, robot, statuses), options)
+    film = Film(cell, options)
     start = time.perf_counter()
     try:
         first, done = None, 0  # tubes of points before ``done`` have been handled
@@ -482,10 +484,10 @@ def _shoot(job: tuple[list[Path], RenderOptions, list[_Shot]], program: Program,
                 progress(1)
         finally:
             writer.close()
-        if len(paths) > 1:
-            write_stills(program, robot, statuses, paths[1:], options, first)
     finally:
         film.close()
+    if len(paths) > 1:  # (on the cell as compiled again: the film has put its tubes back)
+        write_stills(program, cell, statuses, paths[1:], options, first)
     return RenderStats(len(shots), time.perf_counter() - start)
 
 
@@ -500,10 +502,10 @@ def _turned_away(cell: CellModel) -> np.ndarray:
     return q
 
 
-def write_stills(program: Program, robot: Robot, statuses: list[str], paths: Sequence[Path], options: RenderOptions, first: np.ndarray) -> None:
+def write_stills(program: Program, cell: CellModel, statuses: list[str], paths: Sequence[Path], options: RenderOptions, first: np.ndarray) -> None:
     """The stills (:data:`STILLS`) into ``paths``: the film's ``first`` frame and an overview (the
-    whole box from above, every tube in its result's colour)."""
-    film = Film(film_cell(program.task, robot, statuses), replace(options, camera="top"))
+    whole box of the :func:`film_cell` ``cell`` from above, every tube in its result's colour)."""
+    film = Film(cell, replace(options, camera="top"))
     try:
         counts = {s: statuses.count(s) for s in STATUS_TEXT}
         lines = [(f"{program.task.name}: {len(statuses)} grid points", (255, 255, 255))]

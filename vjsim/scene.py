@@ -672,6 +672,11 @@ class TubeTexture:
         floor = model.geom_rgba[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "box_floor")]
         return cls(t, adr, h // task.count[1], rest, _shade(floor), task.count)
 
+    def restore(self, model: mujoco.MjModel) -> None:
+        """Show every tube in ``model`` again, as compiled."""
+        h, w = self.rest.shape[:2]
+        model.tex_data[self.adr : self.adr + h * w * 3] = self.rest.ravel()
+
     def show(self, model: mujoco.MjModel, index: int, visible: bool) -> int:
         """Show or hide the tube of grid point ``index`` in ``model``; returns the texture's id."""
         k, l = divmod(index, self.count[1])
@@ -716,6 +721,10 @@ class TubeMeshes:
         per_tube = np.zeros(task.n_points, dtype=int)
         per_tube[tube[order][start[:-1]]] = mesh[order][start[:-1]]
         return cls(per_tube, vertex[order], start, model.mesh_vert.copy())
+
+    def restore(self, model: mujoco.MjModel) -> None:
+        """Show every tube in ``model`` again, as compiled."""
+        model.mesh_vert[:] = self.rest
 
     def show(self, model: mujoco.MjModel, index: int, visible: bool) -> int:
         """Show or hide the tube of grid point ``index`` in ``model``; returns its mesh id."""

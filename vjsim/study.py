@@ -396,10 +396,6 @@ def dry_run(study: Study, validate: bool, workers: int) -> Iterator[str]:
     yield f"{len(variants)} variants, {sum(points)} grid points: about {total / max(workers, 1):.1f} s on {workers} workers ({total:.1f} s of work; an estimate from {basis})"
 
 
-def default_workers() -> int:
-    return os.cpu_count() or 1
-
-
 def local_cluster(workers: int):
     """An embedded Dask cluster of ``workers`` single-threaded processes on this machine."""
     import logging

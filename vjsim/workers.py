@@ -92,10 +92,15 @@ def following(count: Count, bar: tqdm, period: float = 0.25) -> Iterator[None]:
         bar.update(count.value - bar.n)
 
 
+def default_workers() -> int:
+    """One process per core."""
+    return os.cpu_count() or 1
+
+
 def processes(workers: int | None, items: int, least: int = 1) -> int:
     """How many processes share ``items`` items of work: ``workers`` (default: one per core), at
     most one per ``least`` items, at least one."""
-    return max(1, min(workers or os.cpu_count() or 1, items // max(least, 1)))
+    return max(1, min(workers or default_workers(), items // max(least, 1)))
 
 
 def _start(initializer: Callable[..., None] | None, initargs: tuple) -> None:
