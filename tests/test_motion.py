@@ -299,3 +299,15 @@ def test_junit_skips_points_not_admissible_and_gives_one_failure_per_case(clean)
         (failure,) = case.findall("failure")
         assert len(failure.text.splitlines()) == len(point["failures"]) and "joint_acceleration" in failure.get("type")
         assert float(case.get("time")) == pytest.approx(point["cycle_time"], abs=1e-3)
+
+
+def test_profile_times_of_the_path_ends_are_exact_over_random_limits():
+    """σ = 0 and 1 are the profile's start and end: ruckig ends within 1e-12 of 1 with no speed left,
+    where a Newton step on the end would stray (the KR 6 box's lifts could not be exported)."""
+    rng = np.random.default_rng(5)
+    for v, a, j in [(10.737599645890747, 42.950398583562986, 859.0079716712597)] + [tuple(10.0 ** rng.uniform(-1, 1.5, 3) * [1, 4, 80]) for _ in range(300)]:
+        profile = Profile.rest_to_rest(v, a, j)  # the first: a KR 6 box lift, whose end Newton left at 0.831 in sigma
+        sigma = np.concatenate([[0.0, 1.0], rng.uniform(0.0, 1.0, 20), [0.1, 0.9]])
+        t = profile.time_at(sigma)
+        assert t[0] == 0.0 and t[1] == profile.duration
+        assert np.abs(profile.at(t[2:])[0] - sigma[2:]).max() <= 1e-12

@@ -94,6 +94,9 @@ class Profile:
         """The times [s] ``(n,)`` at which σ reaches ``sigma`` ``(n,)`` (σ rises monotonically):
         :meth:`spread`'s estimate, refined by safeguarded Newton steps to 1e-15 in σ."""
         sigma = np.minimum(np.maximum(np.asarray(sigma, dtype=float), 0.0), 1.0)
+        times = np.where(sigma >= 1.0, self.duration, 0.0)
+        inner = (sigma > 0.0) & (sigma < 1.0)  # the ends are the profile's own: σ's speed vanishes there, and ruckig ends within 1e-12 of 1, so Newton would stray
+        sigma = sigma[inner]
         t = self.spread(sigma)
         for _ in range(NEWTON_STEPS):
             p, v, _ = self.at(t)
@@ -104,7 +107,8 @@ class Profile:
             p, v, _ = self.at(t)
         if np.abs(p - sigma).max(initial=0.0) > 1e-12:  # by construction never; a wrong time would mislabel samples
             raise ArithmeticError("the profile's time could not be found")
-        return np.where(sigma >= 1.0, self.duration, np.where(sigma <= 0.0, 0.0, t))
+        times[inner] = t
+        return times
 
 
 def path_limits(length: np.ndarray, speed: np.ndarray, acceleration: np.ndarray, jerk: np.ndarray) -> np.ndarray:
