@@ -117,7 +117,9 @@ def test_kr6_upper_arm_clears_its_base_within_its_limits():
 
 
 def test_an_installed_wheel_finds_the_models(tmp_path):
-    """The models live in mjcf/ at the top of the repository (vjsim/mjcf links there) and travel in the wheel."""
+    """The models live in mjcf/ at the top of the repository (vjsim/mjcf links there) and travel in the wheel, with every
+    module of the package; the installed copy optimises and exports from outside the checkout (a non-editable install)."""
+    import os
     import subprocess
     import sys
     from pathlib import Path
@@ -131,6 +133,18 @@ def test_an_installed_wheel_finds_the_models(tmp_path):
     result = subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, {str(tmp_path / 'site')!r}); {code}"], capture_output=True, text=True, check=True)
     package, model = result.stdout.splitlines()
     assert package.startswith(str(tmp_path / "site")) and model.endswith("vjsim/mjcf/kr6r700sixx.xml True"), result.stdout
+    installed = {p.relative_to(tmp_path / "site").as_posix() for p in (tmp_path / "site" / "vjsim").rglob("*.py")}
+    source = {p.relative_to(top).as_posix() for p in (top / "vjsim").rglob("*.py") if "mjcf" not in p.relative_to(top / "vjsim").parts[:1]}
+    assert source <= installed, f"left out of the wheel: {sorted(source - installed)}"
+    # the installed copy, run from outside the checkout, optimises a shipped task and exports it for the controller
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), *(p for p in sys.path if p and "site-packages" in p)]), "MUJOCO_GL": "disable"}
+    task = tmp_path / "site" / "vjsim" / "tasks" / "kr6_box.toml"
+    for args in (["optimize", str(task), "--out", "out", "--no-plots"], ["export", "out/program.json", "--out", "krl"]):
+        run = subprocess.run([sys.executable, "-I", "-m", "vjsim", *args], cwd=work, env=env, capture_output=True, text=True)
+        assert run.returncode == 0, (args, run.stderr[-2000:])
+    assert sorted(p.suffix for p in (work / "krl").iterdir()) == [".dat", ".src"]
 
 
 def test_written_mesh_model_opens_without_rtb_data(tmp_path):
