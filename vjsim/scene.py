@@ -70,6 +70,14 @@ TUBES_PER_MESH = 64  # drawn tubes merged into one mesh: few draw calls, and a s
 TUBE_RGBA = np.array([0.75, 0.85, 0.95, 1.0])
 GRIPPER_BODIES = ("gripper", "finger_left", "finger_right")
 WALL = 0.004  # wall and floor thickness [m]
+# Exact distances (tests/test_collision.py holds each against coal, an independent exact reference): every
+# collider is convex, a box one as its 8 corners, so that MuJoCo's GJK/EPA measures every pair (its box-box
+# collider left 18 of 503 box pairs within a 13 mm margin unreported, and reported others up to 2.9 mm off); one
+# contact per pair (MuJoCo's multi-point CCD, on by default, reported pairs within the margin up to 11 mm farther
+# than they are); GJK run to 1e-9 m (MuJoCo's default of 1e-6 left a cylinder inside a box by 40 µm reported as apart)
+CCD_TOLERANCE = 1e-9  # [m]
+CCD_ITERATIONS = 100
+CONTACT_BYTES = 1024  # arena bytes a contact may take, for sizing MuJoCo's contact buffer (measured ~690)
 ADAPTER_RADIUS = 0.012  # [m]
 
 
@@ -90,7 +98,7 @@ class CellModel:
     arm's and gripper's moving bodies, parents first; ``clearance`` [m] the distance every pair
     must keep; ``margin`` [m] (≥ the clearance) the MuJoCo margin every collider carries: MuJoCo
     reports each pair closer than it, with its distance; ``meshes`` whether the robot is its
-    mesh model (as built, for :meth:`with_pool`).
+    mesh model and ``memory`` the arena asked for (as built, for :meth:`with_pool`).
     """
 
     model: mujoco.MjModel
@@ -115,10 +123,11 @@ class CellModel:
     clearance: float
     margin: float
     meshes: bool
+    memory: int | None = None
 
     def with_pool(self, slots: int) -> CellModel:
         """The same cell, compiled anew with ``slots`` tube slots (no visuals)."""
-        return build_cell(self.task, self.robot, visuals=False, meshes=self.meshes, clearance=self.clearance, margin=self.margin, pool=slots)
+        return build_cell(self.task, self.robot, visuals=False, meshes=self.meshes, clearance=self.clearance, margin=self.margin, pool=slots, memory=self.memory)
 
     def body_poses(self, q: np.ndarray, opening: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World poses of the arm's and gripper's moving bodies (:attr:`chain`'s order) for joint
@@ -340,10 +349,13 @@ class CellModel:
             objects.setdefault(name, []).append(int(g))
         return {name: np.array(geoms) for name, geoms in objects.items()}
 
-    def static_overlaps(self, depth: float = STATIC_TOUCH) -> list[tuple[str, str, float]]:
-        """Pairs of fixed objects (:meth:`static_objects`) that interpenetrate by more than
-        ``depth`` [m], with their signed distance [m]. MuJoCo never collides two bodies welded to
-        the world, so no replay contact sees these: ``mj_geomDistance`` measures each pair."""
+    def static_overlaps(self, depth: float = STATIC_TOUCH, T_move: np.ndarray | None = None) -> list[tuple[str, str, float]]:
+        """Pairs of fixed objects (:meth:`static_objects`, and the standing tubes against all but
+        the box they stand in) that interpenetrate by more than ``depth`` [m], with their signed
+        distance [m]; a tube by its grid point, the deepest of an object's tubes with how many
+        there are. MuJoCo never collides two bodies welded to the world, nor a standing tube with
+        them, so no replay contact sees these: ``mj_geomDistance`` measures each pair.
+        ``T_move`` ``(4, 4)``: the tubes moved by it (with the box, :meth:`box_overlaps`)."""
         data = mujoco.MjData(self.model)
         mujoco.mj_kinematics(self.model, data)
         objects = list(self.static_objects.items())
@@ -353,6 +365,29 @@ class CellModel:
                 distance = min(mujoco.mj_geomDistance(self.model, data, int(ga), int(gb), 0.01, None) for ga in geoms_a for gb in geoms_b)
                 if distance < -depth:
                     found.append((a, b, float(distance)))
+        return found + self._tube_overlaps(data, objects, depth, np.eye(4) if T_move is None else T_move)
+
+    def _tube_overlaps(self, data: mujoco.MjData, objects: list[tuple[str, np.ndarray]], depth: float, T_move: np.ndarray) -> list[tuple[str, str, float]]:
+        """:meth:`static_overlaps` of the standing tubes (moved by ``T_move``): the first tube slot
+        posed at each tube that comes within bounding spheres of an object, in ``data``."""
+        m, sc, slot = self.model, self.task.scene, int(self.slot_geoms[0])
+        centres = self.tube_pos @ T_move[:3, :3].T + T_move[:3, 3]
+        data.geom_xmat[slot] = (T_move[:3, :3] @ _matrix(self.tube_quat)).ravel()
+        found = []
+        for name, geoms in objects:
+            if name == "box":  # the tubes stand on its floor, within its walls (the task file's checks)
+                continue
+            gaps = np.min([norm3(*(centres - data.geom_xpos[g]).T) - m.geom_rbound[g] for g in geoms], axis=0) - np.hypot(sc.tube_radius, sc.tube_height / 2)
+            overlaps = []
+            for k in np.flatnonzero(gaps < 0.0):
+                data.geom_xpos[slot] = centres[k]
+                distance = min(mujoco.mj_geomDistance(m, data, int(g), slot, 0.01, None) for g in geoms)
+                if distance < -depth:
+                    overlaps.append((float(distance), int(k)))
+            if overlaps:
+                distance, k = min(overlaps)
+                more = f" (and {len(overlaps) - 1} more tubes)" if len(overlaps) > 1 else ""
+                found.append((self.tube_name(k) + more, name, distance))
         return found
 
     def box_overlaps(self, T_base_box: np.ndarray) -> list[tuple[str, str, float]]:
@@ -366,7 +401,7 @@ class CellModel:
         moved = T_base_box @ np.linalg.inv(self.task.T_base_box) @ T
         try:  # the compiler marked geoms aligned with the world "same frame": MuJoCo would ignore their new orientation
             m.geom_pos[geoms], m.geom_quat[geoms], m.geom_sameframe[geoms] = moved[:, :3, 3], _quat(moved[:, :3, :3]), 0
-            return self.static_overlaps()
+            return self.static_overlaps(T_move=T_base_box @ np.linalg.inv(self.task.T_base_box))
         finally:
             m.geom_pos[geoms], m.geom_quat[geoms], m.geom_sameframe[geoms] = pos, quat, same
 
@@ -471,9 +506,25 @@ def _collider(geom, group: tuple[int, int], margin: float) -> None:
     geom.group = 3
 
 
-def _add_box(body, name: str, T: np.ndarray, half_size, group, rgba, margin: float) -> None:
-    """A box collider at pose ``T`` ``(4, 4)`` in ``body``'s frame."""
-    geom = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), size=list(half_size), rgba=list(rgba))
+def exact_collisions(spec: mujoco.MjSpec) -> None:
+    """MuJoCo's collision options under which the cell's distances are exact (:data:`CCD_TOLERANCE`):
+    one contact per convex pair, its nearest points, GJK/EPA to 1e-9 m."""
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_MULTICCD
+    spec.option.ccd_tolerance, spec.option.ccd_iterations = CCD_TOLERANCE, CCD_ITERATIONS
+
+
+def box_geom(spec: mujoco.MjSpec, body, name: str, half_size, **pose):
+    """A drawn box geom of half extents ``half_size`` ``(3,)`` [m] in ``body``, as the convex mesh of its
+    8 corners (MuJoCo's GJK/EPA measures it exactly; its box-box collider does not, see :data:`CCD_TOLERANCE`)."""
+    spec.add_mesh(name=f"{name}_corners", uservert=_box_corners(np.asarray(half_size, dtype=float)).ravel().tolist())
+    geom = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_corners", **pose)
+    geom.group = 1
+    return geom
+
+
+def _add_box(spec: mujoco.MjSpec, body, name: str, T: np.ndarray, half_size, group, rgba, margin: float) -> None:
+    """A box collider at pose ``T`` ``(4, 4)`` in ``body``'s frame (:func:`box_geom`)."""
+    geom = box_geom(spec, body, name, half_size, pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), rgba=list(rgba))
     _collider(geom, group, margin)
     geom.group = 1
 
@@ -494,7 +545,7 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, margin: float) -> None:
     root = g.grip_depth - g.finger_length  # finger roots and housing bottom, along the tool z from the tube top
     gripper = flange.add_body(name="gripper", pos=list(T_link_tcp[:3, 3]), quat=list(_quat(T_link_tcp[:3, :3])))
     dark = [0.25, 0.25, 0.28, 1.0]
-    housing = gripper.add_geom(name="gripper_housing", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, root - g.body[2] / 2], size=[x / 2 for x in g.body], rgba=dark)
+    housing = box_geom(spec, gripper, "gripper_housing", [x / 2 for x in g.body], pos=[0, 0, root - g.body[2] / 2], rgba=dark)
     top = np.array([0.0, 0.0, root - g.body[2]])
     flange_in_tcp = (np.linalg.inv(task.T_flange_tcp) @ np.array([0, 0, 0, 1.0]))[:3]
     adapter = gripper.add_geom(name="gripper_adapter", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*flange_in_tcp, *top], size=[ADAPTER_RADIUS, 0, 0], rgba=dark)
@@ -505,8 +556,7 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, margin: float) -> None:
     for side, sign in (("left", 1.0), ("right", -1.0)):
         finger = gripper.add_body(name=f"finger_{side}", pos=[0.0, sign * closed, root + g.finger_length / 2])
         finger.add_joint(name=f"finger_{side}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, sign, 0], range=[0.0, g.stroke])
-        geom = finger.add_geom(name=f"gripper_finger_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                               size=[g.finger_width / 2, g.finger_thickness / 2, g.finger_length / 2], rgba=[0.7, 0.72, 0.75, 1])  # fmt: skip
+        geom = box_geom(spec, finger, f"gripper_finger_{side}", [g.finger_width / 2, g.finger_thickness / 2, g.finger_length / 2], rgba=[0.7, 0.72, 0.75, 1])
         _collider(geom, ROBOT, margin)
         geom.group = 1
     gripper.add_site(name="tcp", size=[0.004, 0, 0], rgba=[0, 1, 0, 1], group=4)
@@ -528,8 +578,8 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
     floor_z = -sc.tube_height
     wall = [0.45, 0.35, 0.25, 1.0]
     I = np.eye(3)
-    _add_box(world, "box_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, wall, margin)
-    _add_box(world, "table", C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], margin)
+    _add_box(spec, world, "box_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, wall, margin)
+    _add_box(spec, world, "table", C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], margin)
     z = floor_z + sc.wall_height / 2
     for name, c, h in (
         ("box_wall_x0", [lo[0] - t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
@@ -537,7 +587,7 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
         ("box_wall_y0", [centre[0], lo[1] - t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
         ("box_wall_y1", [centre[0], hi[1] + t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
     ):
-        _add_box(world, name, C @ _offset(I, c), h, ENV, wall, margin)
+        _add_box(spec, world, name, C @ _offset(I, c), h, ENV, wall, margin)
     quat = list(_quat(C[:3, :3]))
     size = [sc.tube_radius, sc.tube_height / 2, 0]
     for j in range(pool):  # mocap bodies: the replay poses them in mjData, and MuJoCo's broad phase sees each apart
@@ -770,7 +820,7 @@ def _reach(model: mujoco.MjModel, joints: np.ndarray, carried_extent: float, tcp
 
 
 def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = True, clearance: float | None = None, margin: float | None = None,
-               pool: int = POOL, tube_rgba: np.ndarray | None = None, tube_faces: int = TUBE_FACES) -> CellModel:  # fmt: skip
+               pool: int = POOL, tube_rgba: np.ndarray | None = None, tube_faces: int = TUBE_FACES, memory: int | None = None) -> CellModel:  # fmt: skip
     """Compile the cell of ``task`` for ``robot`` (the task's, resolved by the caller).
 
     ``visuals=False`` leaves out what only the renderer needs (the drawn tubes, the ground);
@@ -778,11 +828,13 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     as ``tube_faces`` triangles afford, else a textured block; ``meshes=False`` uses the
     primitive robot model even where meshes exist (for comparisons); ``clearance`` [m] overrides
     the task's; ``margin`` [m] the colliders' MuJoCo margin (default and least: the clearance);
-    ``pool`` is the number of tube slots (at most one per tube).
+    ``pool`` is the number of tube slots (at most one per tube); ``memory`` [bytes] MuJoCo's arena
+    (default: room for every contact the cell can have, :func:`_compile`).
     """
     clearance = task.scene.clearance if clearance is None else clearance
     margin = clearance if margin is None else max(margin, clearance)
     spec = robot_spec(robot, meshes)
+    exact_collisions(spec)
     for geom in spec.geoms:
         if geom.contype or geom.conaffinity:
             _collider(geom, ROBOT, margin)
@@ -791,10 +843,10 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         tube_rgba = np.broadcast_to(TUBE_RGBA if tube_rgba is None else tube_rgba, (task.n_points, 4))
     _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, task.n_points)), tube_faces)
     for i, obstacle in enumerate(task.scene.obstacles):
-        _add_box(spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], margin)
+        _add_box(spec, spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], margin)
     if task.scene.pedestal is not None:
         size = np.asarray(task.scene.pedestal)
-        _add_box(spec.worldbody, "pedestal", _offset(np.eye(3), [0.0, 0.0, mounting_height(robot) - size[2] / 2]), size / 2, ENV, [0.3, 0.3, 0.32, 1], margin)
+        _add_box(spec, spec.worldbody, "pedestal", _offset(np.eye(3), [0.0, 0.0, mounting_height(robot) - size[2] / 2]), size / 2, ENV, [0.3, 0.3, 0.32, 1], margin)
     if task.T_base_place is not None:
         spec.worldbody.add_site(name="place", pos=list(task.T_base_place[:3, 3]), size=[0.01, 0, 0], rgba=[0, 0.6, 1, 1], group=4)
     light = spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[-0.3, -0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
@@ -804,13 +856,13 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         # a plane's third size is the spacing of the quads it is drawn in: 2 x 2 draw as 80 x 80 did (within one level of 255), ~1.4 ms a frame sooner on llvmpipe
         ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, floor], size=[4, 4, 4], rgba=[0.32, 0.34, 0.38, 1], group=2)
         ground.contype = ground.conaffinity = 0
-    model = _compile(spec, task)
+    model = _compile(spec, task, memory)
     mounted = _mounted_inside(model, robot)
     for body in mounted:
         for gripper in GRIPPER_BODIES:
             spec.add_exclude(bodyname1=body, bodyname2=gripper)
     if mounted:
-        model = _compile(spec, task)
+        model = _compile(spec, task, memory)
 
     def geom_id(name):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
@@ -847,6 +899,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         clearance=clearance,
         margin=margin,
         meshes=meshes,
+        memory=memory,
     )
 
 
@@ -892,12 +945,42 @@ def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
     return tuple(chain)
 
 
-def _compile(spec: mujoco.MjSpec, task: Task) -> mujoco.MjModel:
-    """The compiled cell; InputError naming the task where MuJoCo cannot build what it describes."""
+def _compile(spec: mujoco.MjSpec, task: Task, memory: int | None = None) -> mujoco.MjModel:
+    """The compiled cell, its arena ``memory`` [bytes] (default: :func:`contact_bound` contacts of
+    :data:`CONTACT_BYTES` each beyond MuJoCo's own sizing, so that no contact is ever dropped);
+    InputError naming the task where MuJoCo cannot build what it describes."""
     try:
-        return spec.compile()
+        spec.memory = -1 if memory is None else memory
+        model = spec.compile()
+        need = contact_bound(model) * CONTACT_BYTES
+        if memory is None and model.narena < need:
+            spec.memory = int(model.narena + need)
+            model = spec.compile()
+        return model
     except ValueError as error:
         raise InputError(f"MuJoCo cannot build this cell: {str(error).strip().splitlines()[0]}", source=task.source, key="scene") from None
+
+
+def distance_tolerance(model: mujoco.MjModel) -> float:
+    """How far [m] MuJoCo's distance of a pair of the model's colliders within their margin may lie
+    from the true one: GJK's tolerance (:data:`CCD_TOLERANCE`) and the rounding of mesh vertices,
+    which MuJoCo keeps in single precision (at most half a float32 ulp per coordinate, for both
+    meshes of a pair: 2·√3·2⁻²⁴ of the farthest vertex from its mesh's origin; a 0.5 m wall 5e-8 m).
+    tests/test_collision.py holds every pair type to it."""
+    collider = (model.geom_contype > 0) | (model.geom_conaffinity > 0)
+    meshes = model.geom_dataid[collider & (model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)]
+    farthest = max((float(np.abs(model.mesh_vert[model.mesh_vertadr[k] : model.mesh_vertadr[k] + model.mesh_vertnum[k]]).max()) for k in set(meshes.tolist())), default=0.0)
+    return CCD_TOLERANCE + 2 * np.sqrt(3) * 2.0**-24 * farthest * 2
+
+
+def contact_bound(model: mujoco.MjModel) -> int:
+    """The most contacts one collision call of the cell can give: two for each pair of a collider on
+    a moving body (a joint's, not the world's nor a tube slot's) with any other collider (convex
+    pairs give one with multi-point CCD off, capsule pairs up to two)."""
+    collider = (model.geom_contype > 0) | (model.geom_conaffinity > 0)
+    body = model.geom_bodyid
+    moving = collider & (model.body_weldid[body] > 0) & (model.body_mocapid[body] < 0)
+    return 2 * int(moving.sum()) * int(collider.sum())
 
 
 def _mounted_inside(model: mujoco.MjModel, robot: Robot) -> list[str]:
