@@ -195,7 +195,7 @@ def test_lift_through_the_wrist_singularity_fails_and_is_never_admissible():
     task = parse_task_text(text, "wrist.toml")
     outcome = optimize_task(task, KR6)
     taught = build_program(task, LiftGeometry.from_task(task), outcome.before, outcome.before)
-    assert not taught.points[0].admissible and taught.points[0].wrist < np.radians(0.1) and "wrist" in taught.points[0].reason()
+    assert not taught.points[0].admissible and taught.points[0].wrist < np.radians(0.1) and "wrist" in taught.points[0].reason(task.motion.wrist_singularity)
     forced = dataclasses.replace(taught, points=[dataclasses.replace(taught.points[0], admissible=True)])
     replay = replay_program(forced, KR6)
     hits = [f for f in replay.points[0].failures if f.check == "singularity"]

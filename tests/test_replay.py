@@ -50,13 +50,12 @@ def _with(text: str, table: str) -> str:
     return text + table
 
 
-def test_clean_program_passes_with_measured_samples_at_most_two_strides_apart(clean):
+def test_clean_program_passes_with_every_hop_as_safe_as_samples_a_step_apart(clean):
     replay = replay_program(clean, KR6)
     assert replay.passed, _failures(replay)
     for point in replay.points:
         assert [m.name for m in point.motions] == ["approach", "descend", "grip", "lift", "place", "release"] + (["retreat"] if point is replay.points[-1] else [])
-        assert all(0.0 < m.max_step <= 2 * (1e-3 + LOOKAHEAD_ARM) for m in point.motions), point.motions
-        assert max(m.max_step for m in point.motions if m.name in ("approach", "place")) > 6e-3  # far from everything, the samples spread out
+        assert all(0.0 < m.max_step <= 1e-3 * (1 + 1e-9) and m.proven_to is None for m in point.motions), point.motions  # as safe as samples a step apart
         assert sum(m.steps for m in point.motions) == point.steps
     assert replay.steps == sum(p.steps for p in replay.points)
 
@@ -319,6 +318,20 @@ def test_not_admissible_points_fail_without_replay(clean):
     point = replay.points[7]
     assert [f.check for f in point.failures] == ["not_admissible"] and point.steps == 0
     assert sum(not p.passed for p in replay.points) == 1
+    assert "marked so in the program, though its lift meets every criterion the optimiser checks" in point.failures[0].detail  # a hand edit, not an invented reason
+
+
+def test_program_q_in_another_configuration_names_the_change(clean):
+    """The program's lift at point 4 with the wrist flipped (the same poses, IK slot 4 instead of 0):
+    the failure says which part of the configuration changed, not the largest joint difference."""
+    from vjsim.lift import LiftGeometry
+
+    point = clean.points[4]
+    flange = point.poses @ LiftGeometry.from_task(clean.task).T_tcp_flange
+    flipped = KR6.ik(flange)[:, point.config + 4]
+    replay = replay_program(_tampered(clean, 4, q=flipped), KR6)
+    failure = next(f for f in replay.points[4].failures if f.check == "program")
+    assert failure.detail.startswith(f"program q at sample 0 is in another configuration than the lift's (slot {point.config} to slot {point.config + 4}: the wrist flips)")
 
 
 def test_another_drop_off_is_never_a_pass(clean):
@@ -388,7 +401,7 @@ def test_readme_check_table_is_the_registry():
     readme = (Path(__file__).parents[1] / "README.md").read_text()
     block = readme.split("<!-- checks -->")[1].split("<!-- /checks -->")[0]
     assert block.strip().splitlines()[2:] == check_table().splitlines()
-    assert len(CHECKS) == 16 and {"collision", "clearance", "joint_limit", "joint_acceleration", "singularity", "ori_turn", "not_admissible", "cell", "cell_overlap"} <= set(CHECKS)
+    assert len(CHECKS) == 17 and {"collision", "clearance", "joint_limit", "joint_acceleration", "singularity", "ori_turn", "not_admissible", "cell", "cell_overlap", "proof"} <= set(CHECKS)
 
 
 class _EveryTube(Replayer):
@@ -428,12 +441,23 @@ def test_box_table_through_an_obstacle_is_caught_once_for_the_cell(clean):
     assert "interpenetrate by" in replay.points[0].failures[0].detail
 
 
+def test_an_obstacle_through_standing_tubes_is_a_cell_overlap(clean):
+    """Standing tubes are no fixed bodies of MuJoCo's either: an obstacle through the middle of the
+    row l = 1, below anything the gripper reaches, is a cell_overlap naming the deepest tube and
+    how many more; one through a single tube names that tube."""
+    for size, tubes in (("[130.0, 6.0, 6.0]", r"tube_[012]_1 \(and 2 more tubes\)"), ("[6.0, 6.0, 6.0]", r"tube_1_1")):  # (three tubes 9 mm deep: the last bit picks one)
+        crowded = parse_task_text(_with(CELL, f"[[scene.obstacle]]\nxyz = [360.0, 0.0, -40.0]\nsize = {size}\n"), "crowded.toml")
+        ((tube, obstacle, distance),) = replay_cell(crowded, KR6).static_overlaps()
+        assert re.fullmatch(tubes, tube) and obstacle == "obstacle_0" and distance == pytest.approx(-9e-3, abs=1e-6)
+
+
 def test_box_moved_into_the_robot_base_overlaps_it():
     task = parse_task_text(CELL, "cell.toml")
     assert build_cell(task, KR6, visuals=False, pool=1).static_overlaps() == []
     inside = dataclasses.replace(task, box_xyz=(-0.05, -0.05, 0.1))
     overlaps = build_cell(inside, KR6, visuals=False, pool=1).static_overlaps()
-    assert {(a, b) for a, b, _ in overlaps} == {("box", "base_link"), ("box", "pedestal")} and all(d < -0.01 for *_, d in overlaps)
+    assert {(a, b) for a, b, _ in overlaps if a == "box"} == {("box", "base_link"), ("box", "pedestal")} and all(d < -0.01 for *_, d in overlaps)
+    assert [b for a, b, _ in overlaps if a != "box"] == ["base_link"] and re.fullmatch(r"tube_\d_\d \(and 8 more tubes\)", overlaps[-1][0])  # the standing tubes too
 
 
 PLATE = "[[scene.obstacle]]\nxyz = [293.0, 204.0, 124.0]\nsize = [40.0, 0.5, 40.0]\n"  # 0.5 mm thin, across the drop-off PTPs
@@ -516,10 +540,9 @@ def test_motions_measured_together_are_measured_as_alone(clean):
         assert record.proximity.distance == alone.proximity.distance and np.array_equal(record.tcp_pos, alone.tcp_pos), k
 
 
-def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
-    """A jump that no refinement closes (in a real cycle the IK flipping the wrist, which
-    joint_jump fails; here the approach with A4 jumping half way): after its refinements the
-    motion is measured with the poses and travel of the samples it has, not of the ones before."""
+def _jumping_approach(clean):
+    """A replayer (looking as in PTP motions), point 0's approach, and that approach with A4 jumping
+    1 rad half way (resampled alike): a jump no refinement closes."""
     replayer = _replayer(CELL, lookahead=True)
     approach = replayer.planner.plan_point(0, clean.points[0], KR6.home).motions[0]
 
@@ -530,6 +553,14 @@ def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
         return dataclasses.replace(t, q=q, resample=jumping)
 
     replayer.look("PTP")
+    return replayer, approach, jumping
+
+
+def test_a_motion_whose_sampling_does_not_converge_is_measured_as_it_is(clean):
+    """A jump that no refinement closes (in a real cycle the IK flipping the wrist, which
+    joint_jump fails; here the approach with A4 jumping half way): after its refinements the
+    motion is measured with the poses and travel of the samples it has, not of the ones before."""
+    replayer, approach, jumping = _jumping_approach(clean)
     t, steps, _ = replayer.sampled([jumping(approach.s)])[0]
     travel = steps.travel
     assert len(t.q) > len(approach.q) and travel.shape == (len(t.q) - 1, len(replayer._look("PTP").sampling))
@@ -557,3 +588,46 @@ def test_a_pair_the_proof_does_not_follow_stops_the_replay():
     geoms = [mujoco.mj_name2id(replayer.model, mujoco.mjtObj.mjOBJ_GEOM, name) for name in re.search(r"measured (\S+) against (\S+),", str(error.value)).groups()]
     movers = tuple(sorted(int(replayer.cell.geom_mover[g]) for g in geoms))
     assert movers in {tuple(replayer.pairs[pair]) for pair in reported}, (str(error.value), movers)
+
+
+def test_a_distance_equal_to_the_clearance_keeps_it_for_both_fingers():
+    """Fingers opened by exactly the clearance stand 1.000 mm from the tube (MuJoCo: 1 mm within
+    1e-12, one finger above and one below): both pass; a tenth of a micrometre less fails both alike."""
+    for stroke, passes in ((1.0, True), (0.9999, False)):
+        program = _program(_with(kr6_cell("exact", (2, 2)), f"[scene]\nclearance = 1.0\n[gripper]\nstroke = {stroke}\n")).program
+        replay = replay_program(program, KR6)
+        assert replay.passed == passes, _failures(replay)
+        if not passes:
+            assert {f.bodies for p in replay.points for f in p.failures} == {(f"tube_{k}_{l}", f"finger_{side}") for k in range(2) for l in range(2) for side in ("left", "right")}
+            assert all(f.check == "clearance" and "0.9999 mm apart" in f.detail for p in replay.points for f in p.failures)
+
+
+def test_a_full_contact_buffer_is_an_error_not_a_pass():
+    """MuJoCo drops contacts that do not fit its arena: here a cell built with a 60 kB arena and a
+    30 mm clearance (every tube near the fingers a pair) stops the replay with exit 3, naming the motion."""
+    from vjsim.errors import EnvironmentUnsupported
+
+    task = parse_task_text(kr6_cell("full", (4, 4)).replace("pitch = [60.0, 60.0]", "pitch = [16.0, 16.0]"), "full.toml")
+    program = optimize_task(task, KR6).program
+    cell = build_cell(task, KR6, visuals=False, clearance=0.03, margin=0.05, memory=60_000)
+    with pytest.raises(EnvironmentUnsupported, match="contact buffer overflowed in the grip") as error:
+        replay_program(program, KR6, cell=cell)
+    assert error.value.exit_code == 3
+    assert build_cell(task, KR6, visuals=False, clearance=0.03, margin=0.05).model.narena >= 60_000  # sized for the cell by default
+
+
+def test_a_jump_ends_the_motions_proof(clean):
+    """A jump no refinement closes (A4 jumping 1 rad half way along the approach) is not proven:
+    the motion's proof ends at the jump (``proven_to``, the ``proof`` check), and the steps it
+    reports are those it proved, each at most the step (not the jump's hundreds of millimetres)."""
+    from vjsim.checks import PointReport
+
+    replayer, approach, jumping = _jumping_approach(clean)
+    report = PointReport((0, 0))
+    replayer.judge(replayer.measure(*replayer.sampled([jumping(approach.s)])[0]), report)
+    (summary,) = report.motions
+    assert summary.max_step <= 1e-3 * (1 + 1e-9) and summary.proven_to == pytest.approx(approach.start + 0.5 * approach.duration, abs=0.01)
+    checks = {f.check: f for f in report.failures}
+    assert {"proof", "joint_jump", "joint_speed"} <= set(checks), report.failures
+    assert "A4 changes 57.30 deg within" in checks["joint_speed"].detail and "discontinuity" in checks["joint_speed"].detail
+    assert summary.to_dict()["proven_to"] == pytest.approx(summary.proven_to, abs=1e-6)

@@ -18,6 +18,7 @@ import numpy as np
 
 from .cycle import PointCycle, Trajectory
 from .geometry import norm3, rotation_angle_between
+from .kinematics import configuration_change
 from .lift import MAX_TURN
 from .program import ProgramPoint
 from .robots import Robot
@@ -31,6 +32,7 @@ RATE_TOLERANCE = 1e-6  # relative, on joint speeds and accelerations
 JUMP = np.radians(10.0)  # joint step that is a jump, not a motion [rad]
 SAMPLE_TOLERANCE = 1e-6  # program q against the replayed motion at its samples [rad]
 LIMIT_TOLERANCE = 1e-9  # [rad]
+TIME_RESOLUTION = 1e-6  # [s] no rate is taken across a shorter step (a refinement that bisects a jump leaves steps of 1e-12 s): a change there is a discontinuity
 
 
 @dataclass
@@ -54,18 +56,21 @@ class Failure:
 
 @dataclass
 class MotionSummary:
-    """Per motion of a point: its name, samples, the largest body-point displacement between
-    two samples that the replay checked [m] (the bound of :meth:`vjsim.scene.CellModel.travel`),
-    and its start in the point's cycle and duration [s]."""
+    """Per motion of a point: its name, samples measured, the proof's largest step [m] (what
+    samples that far apart would prove, at most the replay's step: :attr:`MotionRecord.displacement`),
+    its start in the point's cycle and duration [s], and where a motion is not proven to its end,
+    the time [s] in the cycle up to which it is (``proven_to``; the ``proof`` check fails it)."""
 
     name: str
     steps: int
     max_step: float
     start: float
     duration: float
+    proven_to: float | None = None
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "steps": self.steps, "max_step_mm": round(self.max_step * 1e3, 6), "start": round(self.start, 6), "duration": round(self.duration, 6)}
+        out = {"name": self.name, "steps": self.steps, "max_step_mm": round(self.max_step * 1e3, 6), "start": round(self.start, 6), "duration": round(self.duration, 6)}
+        return out | ({} if self.proven_to is None else {"proven_to": round(self.proven_to, 6)})
 
 
 @dataclass
@@ -112,8 +117,11 @@ class MotionRecord:
     """What the replay measured along one trajectory of n samples, at the m samples ``measured``
     ``(m,)`` (indices into it) that it posed in MuJoCo: the model's TCP ``(m, 3)``, ``(m, 3, 3)``,
     the pairs within the clearance (by sample index), the clearance [m], the joint ranges
-    ``(6, 2)`` [rad], the travel bound between consecutive measured samples ``(m − 1,)`` [m], the
-    robot and the task's [motion]."""
+    ``(6, 2)`` [rad], each proven hop's step ``displacement`` [m] (what samples that far apart would
+    prove, at most the replay's ``step``: :meth:`vjsim.replay.Replayer._walk`), the robot and the
+    task's [motion]; ``unproven``: the sample from which on the motion is not proven (its next
+    measured sample is neither close enough for the distances nor a step away: a jump that no
+    refinement closed), None when it is proven to its end."""
 
     trajectory: Trajectory
     tcp_pos: np.ndarray
@@ -125,6 +133,8 @@ class MotionRecord:
     robot: Robot
     motion: Motion
     measured: np.ndarray
+    unproven: int | None = None
+    step: float = 0.0
 
     @cached_property
     def joint_rates(self) -> tuple[np.ndarray, np.ndarray]:
@@ -133,16 +143,18 @@ class MotionRecord:
         differentiable motion each equals the derivative somewhere in its span, so neither can
         exceed the motion's true maximum)."""
         t = self.trajectory
-        dt = np.maximum(t.dt, 1e-12)[:, None]
-        speed = np.diff(t.q, axis=0) / dt
-        return speed, np.diff(speed, axis=0) / (0.5 * (dt[1:] + dt[:-1]))
+        dt = t.dt[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):  # (steps shorter than TIME_RESOLUTION: NaN, judged by joint_speed as steps)
+            speed = np.where(dt >= TIME_RESOLUTION, np.diff(t.q, axis=0) / dt, np.nan)
+            return speed, np.diff(speed, axis=0) / (0.5 * (dt[1:] + dt[:-1]))
 
 
 @dataclass(frozen=True)
 class Check:
     """A registered check: its report name, one line for the README, and where it runs: per
-    ``motion`` (on a :class:`MotionRecord`), per ``point`` (on the point and its cycle), or once
-    per replay on the ``cell`` (the program's task and the validated one)."""
+    ``motion`` (on a :class:`MotionRecord`), per ``point`` (on the point and its cycle), per
+    ``program`` point before the replay, or once per replay on the ``cell`` (the program's task
+    and the validated one)."""
 
     name: str
     summary: str
@@ -156,8 +168,9 @@ CHECKS: dict[str, Check] = {}
 def check(name: str, summary: str, scope: str = "motion"):
     """Register the decorated function as the check ``name``. Motion checks take a
     :class:`MotionRecord` and the point's report, point checks the program point, its cycle and
-    report, cell checks the program's task, the :class:`vjsim.scene.CellModel` validated in and
-    the first point's report."""
+    report, program checks (of a point before any replay) the program point, the program's task
+    and the point's report, cell checks the program's task, the :class:`vjsim.scene.CellModel`
+    validated in and the first point's report."""
 
     def register(function: Callable) -> Callable:
         CHECKS[name] = Check(name, summary, scope, function)
@@ -207,11 +220,16 @@ def _over(name: str, unit: str, t: Trajectory, rate: np.ndarray, limit: np.ndarr
         report.fail(name, t.motion, over + 1, f"A{j + 1} at {np.degrees(abs(rate[over[0], j])):.0f} {unit}, max {np.degrees(limit[j]):.0f} {unit}")
 
 
-@check("joint_speed", "no joint faster than its maximum speed between samples, at the controller's timing")
+@check("joint_speed", "no joint faster than its maximum speed between samples, at the controller's timing, and none changes in no time")
 def joint_speed(record: MotionRecord, report: PointReport) -> None:
     t = record.trajectory
     if len(t.q) > 1:
         _over("joint_speed", "deg/s", t, record.joint_rates[0], record.robot.max_speed, report)
+        change = np.abs(np.diff(t.q, axis=0))
+        sudden = np.flatnonzero((t.dt < TIME_RESOLUTION) & np.any(change > record.robot.max_speed * TIME_RESOLUTION, axis=1))  # more than the step could take at full speed
+        if sudden.size:
+            j = int(np.argmax(change[sudden[0]]))
+            report.fail("joint_speed", t.motion, sudden + 1, f"A{j + 1} changes {np.degrees(change[sudden[0], j]):.2f} deg within {t.dt[sudden[0]]:.1e} s: a discontinuity, not a speed")
 
 
 @check("joint_acceleration", "no joint accelerates faster than its maximum between samples, at the controller's timing")
@@ -232,13 +250,22 @@ def joint_jump(record: MotionRecord, report: PointReport) -> None:
             report.fail("joint_jump", t.motion, jumps + 1, f"A{j + 1} jumps {np.degrees(step[jumps[0], j]):.1f} deg in one step")
 
 
+@check("proof", "every motion is proven to its end (where samples cannot be brought close enough for their distances, a jump, the rest of the motion is not checked)")
+def proof(record: MotionRecord, report: PointReport) -> None:
+    t, i = record.trajectory, record.unproven
+    if i is not None:
+        later = record.measured[np.searchsorted(record.measured, i) + 1]
+        report.fail("proof", t.motion, np.array([i]), f"the samples at {t.time(i):.4f} s and {t.time(later):.4f} s are neither close enough for their distances nor "
+                    f"{record.step * 1e3:g} mm apart, and no refinement brought them closer (a jump): the motion is not checked after {t.time(i):.4f} s")  # fmt: skip
+
+
 @check("configuration", "a LIN motion stays in the program's configuration (shoulder, elbow, wrist)")
 def configuration(record: MotionRecord, report: PointReport) -> None:
     t, robot = record.trajectory, record.robot
     if t.config is not None:
         changed = np.flatnonzero(robot.configuration(t.q) != t.config)
         if changed.size:
-            report.fail("configuration", t.motion, changed, f"configuration changes from {t.config} to {int(robot.configuration(t.q[changed[0]]))}")
+            report.fail("configuration", t.motion, changed, f"the configuration changes from {configuration_change(t.config, int(robot.configuration(t.q[changed[0]])))}")
 
 
 @check("singularity", "a LIN motion keeps the wrist bent at least the task's wrist_singularity (the controller stops near A5 = 0)")
@@ -280,8 +307,9 @@ def _proximity(record: MotionRecord, report: PointReport, deep: bool) -> None:
         if deep and d < 0.0:
             report.fail("collision", record.trajectory.motion, np.unique(steps), f"{pair[0]} hits {pair[1]}, {-d * 1e3:.2f} mm deep", pair)
         elif not deep and d >= 0.0:
+            digits = 2 if record.clearance - d >= 5e-6 else 4  # enough to tell the distance from the clearance
             report.fail("clearance", record.trajectory.motion, np.unique(steps),
-                        f"{pair[0]} and {pair[1]} {d * 1e3:.2f} mm apart, clearance {record.clearance * 1e3:.2f} mm", pair)  # fmt: skip
+                        f"{pair[0]} and {pair[1]} {d * 1e3:.{digits}f} mm apart, clearance {record.clearance * 1e3:.2f} mm", pair)  # fmt: skip
 
 
 @check("tcp_error", "the model's TCP site on the commanded pose at every sample measured (the MuJoCo model agrees with the kinematics)")
@@ -304,9 +332,14 @@ def program_consistency(point: ProgramPoint, cycle: PointCycle, report: PointRep
     lift, samples = cycle.lift, cycle.samples
     wrong = np.flatnonzero(np.abs(lift.q[samples] - point.q).max(axis=-1) > SAMPLE_TOLERANCE)
     if wrong.size:
-        j = int(np.argmax(np.abs(lift.q[samples[wrong[0]]] - point.q[wrong[0]])))
-        report.fail("program", "lift", samples[wrong], f"program q at sample {wrong[0]} differs from the interpolated lift at A{j + 1} "
-                    f"by {np.degrees(abs(lift.q[samples[wrong[0]], j] - point.q[wrong[0], j])):.4f} deg")  # fmt: skip
+        i, robot = wrong[0], cycle.robot
+        theirs, mine = (int(c) for c in robot.configuration(np.stack([point.q[i], lift.q[samples[i]]])))
+        if theirs != mine:
+            report.fail("program", "lift", samples[wrong], f"program q at sample {i} is in another configuration than the lift's ({configuration_change(mine, theirs)})")
+        else:
+            j = int(np.argmax(np.abs(lift.q[samples[i]] - point.q[i])))
+            report.fail("program", "lift", samples[wrong], f"program q at sample {i} differs from the interpolated lift at A{j + 1} "
+                        f"by {np.degrees(abs(lift.q[samples[i], j] - point.q[i, j])):.4f} deg")  # fmt: skip
     dp = np.linalg.norm(point.poses[:, :3, 3] - lift.T_tcp[samples, :3, 3], axis=-1)
     dr = rotation_angle_between(point.poses[:, :3, :3], lift.T_tcp[samples, :3, :3])
     bad = np.flatnonzero((dp > TCP_TOLERANCE) | (dr > TCP_TOLERANCE))
@@ -328,10 +361,10 @@ def unreachable(point: ProgramPoint, cycle: PointCycle, report: PointReport) -> 
         report.fail("unreachable", "place", np.array([0]), f"the drop-off is out of reach in configuration {point.config} by {cycle.place_out_of_reach * 1e3:.1f} mm")
 
 
-@check("not_admissible", "the optimiser found an admissible lift (else the point is not replayed)", scope="point")
-def not_admissible(point: ProgramPoint, cycle: PointCycle | None, report: PointReport) -> None:
+@check("not_admissible", "the optimiser found an admissible lift (else the point is not replayed)", scope="program")
+def not_admissible(point: ProgramPoint, task: Task, report: PointReport) -> None:
     if not point.admissible:
-        report.fail("not_admissible", "lift", np.array([0]), f"the optimiser found no admissible lift: {point.reason()}")
+        report.fail("not_admissible", "lift", np.array([0]), f"the optimiser found no admissible lift: {point.reason(task.motion.wrist_singularity)}")
 
 
 def cell_differences(mine: Task, theirs: Task) -> list[str]:
@@ -360,7 +393,7 @@ def same_drop_off(mine: Task, cell: CellModel, report: PointReport) -> None:
         report.fail("cell", "place", np.array([0]), f"the drop-off validated ({theirs.source}) is not the program's own: the program's drop-off is not proven")
 
 
-@check("cell_overlap", "the box, its table, the pedestal, the obstacles and the robot's base do not interpenetrate (MuJoCo never collides fixed bodies)", scope="cell")
+@check("cell_overlap", "the box, its table, the pedestal, the obstacles, the robot's base and the standing tubes do not interpenetrate (MuJoCo never collides fixed bodies)", scope="cell")
 def cell_overlap(mine: Task, cell: CellModel, report: PointReport) -> None:
     for a, b, distance in cell.static_overlaps():
         report.fail("cell_overlap", "cell", np.array([0]), f"{a} and {b} interpenetrate by {-distance * 1e3:.1f} mm", bodies=(a, b))

@@ -81,12 +81,13 @@ class Trajectory:
 @dataclass
 class PointCycle:
     """The motions of one grid point in order; ``lift`` and ``samples`` (the indices of the
-    optimiser's samples in it) for the consistency checks; ``place_out_of_reach`` [m], 0 when the
-    drop-off is reachable or absent (then there is no place motion)."""
+    optimiser's samples in it) and the ``robot`` for the consistency checks; ``place_out_of_reach``
+    [m], 0 when the drop-off is reachable or absent (then there is no place motion)."""
 
     motions: list[Trajectory]
     lift: Trajectory
     samples: np.ndarray
+    robot: Robot
     place_out_of_reach: float = 0.0
 
 
@@ -204,7 +205,7 @@ class CyclePlanner:
         """A point's cycle around its lift and descent (:meth:`plan_point`)."""
         grip = self.fingers("grip", lift.q[0], lift.T_tcp[0], self.stroke, 0.0, seat=0.0)
         motions = [self.ptp("approach", q_prev, point.q[-1], holding=False, opening=self.stroke), descend, grip, lift]
-        cycle = PointCycle(motions, lift, np.searchsorted(lift.s, timing[1]))
+        cycle = PointCycle(motions, lift, np.searchsorted(lift.s, timing[1]), self.robot)
         if self.task.T_base_place is not None:
             q_place, v = self.robot.solve_near(self.task.T_base_place @ self.geometry.T_tcp_flange, point.config, lift.q[-1])
             if v == 0.0:

@@ -328,3 +328,11 @@ def configuration(p: OpwParameters, q: np.ndarray) -> np.ndarray:
     flipped = np.where(singular, np.abs(wrap_angle(th[..., 3])) > np.pi / 2, t5 < 0.0)
     slot = (4 * flipped + 2 * back + elbow).astype(int)
     return np.where(np.isnan(q).any(axis=-1), -1, slot)
+
+
+def configuration_change(a: int, b: int) -> str:
+    """In words, how configuration slot ``b`` differs from slot ``a`` (:func:`configuration`: the
+    wrist centre behind axis 1, behind the lower arm, the wrist flipped), e.g. "slot 0 to slot 4:
+    the wrist flips"."""
+    what = [name for bit, name in ((2, "the arm reaches over behind axis 1"), (1, "the elbow flips"), (4, "the wrist flips")) if (a ^ b) & bit]
+    return f"slot {a} to slot {b}: " + (", ".join(what) if a >= 0 and b >= 0 else "no configuration (out of reach)")

@@ -62,8 +62,9 @@ class ProgramPoint:
     wrist: float = np.pi / 2
     accel: float = 0.0
 
-    def reason(self) -> str:
-        """Why the lift is not admissible, in words (empty when it is)."""
+    def reason(self, wrist_singularity: float) -> str:
+        """Why the lift is not admissible, in words (empty when it is), from what the program holds
+        of it; ``wrist_singularity`` [rad] the task's least wrist bend (``motion.wrist_singularity``)."""
         if self.admissible:
             return ""
         parts = []
@@ -81,9 +82,12 @@ class ProgramPoint:
             parts.append(f"the tool turns {np.degrees(abs(self.alpha[1] - self.alpha[0])):.0f} deg (a LIN turns at most 180 deg, the short way)")
         if self.finger < 0:
             parts.append(f"the open fingers come {-self.finger * 1e3:.2f} mm inside the clearance of a standing tube at every alpha tried")
-        if self.wrist == 0.0 or not parts:  # the one criterion whose threshold is the task's (motion.wrist_singularity)
-            parts.append("the lift crosses the wrist singularity (A5 = 0)" if self.wrist == 0.0 else
-                         f"the wrist bends only {np.degrees(self.wrist):.2f} deg at a sample (motion.wrist_singularity)")  # fmt: skip
+        if self.wrist == 0.0:
+            parts.append("the lift crosses the wrist singularity (A5 = 0)")
+        elif self.wrist < wrist_singularity:
+            parts.append(f"the wrist bends only {np.degrees(self.wrist):.2f} deg at a sample, less than motion.wrist_singularity ({np.degrees(wrist_singularity):g} deg)")
+        if not parts:
+            parts.append("marked so in the program, though its lift meets every criterion the optimiser checks (edited by hand?)")
         return ", ".join(parts)
 
 

@@ -62,12 +62,12 @@ from .checks import (
     point_checks,
 )
 from .cycle import CyclePlanner, Trajectory, refined_together
-from .errors import InputError
+from .errors import EnvironmentUnsupported, InputError
 from .glide import Glide, extent, glide_of
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
 from .robots import Robot
-from .scene import PARK, TUBES, CellModel, build_cell
+from .scene import PARK, TUBES, CellModel, build_cell, distance_tolerance
 from .task import Task
 from .workers import in_processes, processes
 
@@ -98,6 +98,9 @@ LOOKAHEAD = {"PTP": 8e-3, "LIN": 5e-3, "GRIPPER": 2e-3}
 # pairs; the pairs of a link with the tool, whose travels add up, bound a glide's samples where the tool's
 # margin no longer does (12 mm: 41 samples a point at 100 x 100, 8 mm 55, 16 mm 39 and no faster)
 LOOKAHEAD_ARM = 12e-3
+# [m] a pair this close to the clearance keeps it: a distance equal to the clearance is one (two fingers opened
+# by the clearance stand 0.999999999999934 and 1.00000000000009 mm from the tube)
+CLEARANCE_TOLERANCE = 1e-9
 
 
 @dataclass
@@ -211,6 +214,7 @@ class Replayer:
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
         self.clearance = cell.clearance
         self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
+        self.tolerance = distance_tolerance(cell.model)  # [m] how far a distance MuJoCo measures may be off: the reserve counts it
         self.colliders = np.flatnonzero((cell.model.geom_contype > 0) | (cell.model.geom_conaffinity > 0))
         self.mover = cell.geom_mover
         bodies = len(cell.chain) + 1
@@ -369,6 +373,7 @@ class Replayer:
         ts, steps = [t for t, _, _ in motions], [s for _, s, _ in motions]
         measured: list[dict[float, Sample]] = [{} for _ in motions]  # each motion's by the sample's fraction s
         chosen: list[list[int]] = [[] for _ in motions]
+        proofs: list[list[float]] = [[] for _ in motions]
         pending = list(range(len(motions)))
         for attempt in range(MAX_REFINE + 1):
             split: dict[int, np.ndarray] = {}
@@ -376,7 +381,8 @@ class Replayer:
                 t, travel = ts[k], steps[k].travel
                 self.look(t.kind)
                 self.place_tubes(motions[k][2])
-                chosen[k], parts = self._walk(t, steps[k], measured[k])
+                chosen[k], parts, proofs[k] = self._walk(t, steps[k], measured[k])
+                self._contacts_complete(t)
                 if parts.max(initial=1) > 1 and attempt < MAX_REFINE:
                     last = attempt == MAX_REFINE - 1  # the last refinement: to the step, as if no distance were known
                     more = np.ceil(travel[:, : len(self.stride)].max(axis=1) / self.step * (1 - 1e-9)).astype(int) if last else SPLIT_AHEAD * parts
@@ -386,24 +392,41 @@ class Replayer:
             for k, (t, refined) in zip(split, self._refined([ts[k] for k in split], list(split.values()))):
                 ts[k], steps[k] = t, refined
             pending = list(split)
-        return [self._record(t, s.travel, found, picked) for t, s, found, picked in zip(ts, steps, measured, chosen)]
+        return [self._record(t, found, picked, proof) for t, found, picked, proof in zip(ts, measured, chosen, proofs)]
 
-    def _record(self, t: Trajectory, travel: np.ndarray, measured: dict[float, Sample], chosen: list[int]) -> MotionRecord:
-        """The record of ``t``'s samples ``chosen`` (indices), as ``measured``."""
+    def _contacts_complete(self, t: Trajectory) -> None:
+        """Raise where MuJoCo's contact buffer overflowed while ``t`` was measured: it then drops
+        contacts without a word but a warning, and a dropped pair would pass unseen."""
+        full = self.data.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL]
+        if full.number:
+            raise self._dropped(t, f"{full.lastinfo} contacts")
+
+    def _dropped(self, t: Trajectory, what: str) -> EnvironmentUnsupported:
+        """The error of a motion ``t`` whose contacts did not fit MuJoCo's arena (``what`` it said)."""
+        return EnvironmentUnsupported(f"MuJoCo's contact buffer overflowed in the {t.motion} ({what}, arena {self.model.narena} bytes): contacts were dropped, so nothing is proven; "
+                                      "vjsim sizes the arena for every contact the cell can have (scene.contact_bound): please report this with the task")  # fmt: skip
+
+    def _record(self, t: Trajectory, measured: dict[float, Sample], chosen: list[int], proof: list[float]) -> MotionRecord:
+        """The record of ``t``'s samples ``chosen`` (indices), as ``measured``, with each hop's
+        ``proof`` (:meth:`_walk`): the motion is proven up to its first hop that is not."""
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
         for i, sample in zip(chosen, samples):
             for pair, dist in sample.close:
                 proximity.add(pair, int(i), dist)
-        cum = np.concatenate([[0.0], np.cumsum(travel[:, : len(self.stride)].max(axis=1))])
+        proof = np.asarray(proof, dtype=float)
+        void = np.flatnonzero(~np.isfinite(proof))
         return MotionRecord(t, np.array([x.tcp_pos for x in samples]), np.array([x.tcp_rot for x in samples]).reshape(-1, 3, 3), proximity, self.clearance,
-                            self.jnt_range, np.diff(cum[chosen]), self.robot, self.cell.task.motion, np.array(chosen))  # fmt: skip
+                            self.jnt_range, proof[: void[0] if void.size else len(proof)], self.robot, self.cell.task.motion, np.array(chosen),
+                            int(chosen[void[0]]) if void.size else None, self.step)  # fmt: skip
 
     def _walk(self, t: Trajectory, steps: Steps, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
         """Measure samples of ``t`` from its first to its last, each as far on as the last one's
         distances allow (:meth:`_limits`; ``measured`` keeps them, by s), and shorter where the
         far end turns out closer; the samples measured in order, and how many parts each step
-        ``(n − 1,)`` must be split into where even the next sample is too far. Without a
+        ``(n − 1,)`` must be split into where even the next sample is too far, and each hop's
+        proof: the step [m] whose samples it is as safe as (at most the step; inf for a hop whose
+        samples are neither close enough for their distances nor a step apart). Without a
         lookahead, every sample.
 
         A hop may take every slot two of its strides (in strides: the largest over the slots of
@@ -425,7 +448,8 @@ class Replayer:
         if self.every:
             for k in range(n):
                 at(k)
-            return list(range(n)), parts
+            hops = travel[:, : len(self.stride)].max(axis=1, initial=0.0)
+            return list(range(n)), parts, np.where(hops <= self.step * (1 + 1e-9), hops, np.inf).tolist()
         cum = [0.0, *np.cumsum((travel / self.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
         moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
         by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
@@ -462,7 +486,7 @@ class Replayer:
                 worst = max(worst, moves / gap if gap > 0 else (np.inf if moves > 0 else 0.0))
             return worst
 
-        i, here, chosen = 0, at(0), [0]
+        i, here, chosen, proof = 0, at(0), [0], []
         while i < n - 1:
             later = bisect_right(known, i)
             j = min(farthest(i, self._limits(here, here, i, i)), n - 1, known[later] if later < len(known) else n - 1)
@@ -470,15 +494,18 @@ class Replayer:
                 there = at(j)
                 limits = self._limits(here, there, i, j)
                 worst = load(i, j, limits)
-                if worst <= 1 + 1e-9 or moved[j] - moved[i] <= step:
+                hop = moved[j] - moved[i]
+                if worst <= 1 + 1e-9 or hop <= step:
+                    proof.append(min(hop, self.step * worst))  # as safe as samples this far apart (below the step: the README's proof)
                     break
                 if j == i + 1:
-                    parts[i] = int(np.ceil(min(worst, (moved[j] - moved[i]) / self.step)))
+                    parts[i] = int(np.ceil(min(worst, hop / self.step)))
+                    proof.append(np.inf)  # not proven: refined, or at the last attempt the end of the motion's proof
                     break
                 j = farthest(i, limits)
             chosen.append(j)
             i, here = j, there
-        return chosen, parts
+        return chosen, parts, proof
 
     def _limits(self, a: Sample, b: Sample, i: int, j: int) -> list[tuple[int, float]] | None:
         """How far a hop between samples ``a`` and ``b`` (indices ``i``, ``j``; ``a`` is ``b``:
@@ -497,12 +524,12 @@ class Replayer:
         for slot in a.near.keys() | b.near.keys():
             if slot in gliders:
                 continue
-            gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * self.reserve
+            gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * (self.reserve + self.tolerance)
             if gap < 2 * strides[slot]:
                 limits.append((slot, gap))
         if glide is not None:
             width = None if a is b else glide.sigma[j] - glide.sigma[i]
-            floor, reach = self.reserve + 2 * glide.slack, np.inf
+            floor, reach = self.reserve + self.tolerance + 2 * glide.slack, np.inf
             for key in a.planes.keys() | b.planes.keys():
                 at_a, at_b = a.planes.get(key), b.planes.get(key)
                 body = (at_a or at_b)[2]
@@ -522,7 +549,10 @@ class Replayer:
         else:
             d.qpos[carried.start : carried.start + 3] = PARK
         mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
+        try:
+            mujoco.mj_collision(m, d)
+        except mujoco.FatalError as error:  # the arena full before the contacts were (MuJoCo's stack)
+            raise self._dropped(t, str(error).splitlines()[0]) from None
         seated = t.seat is not None and t.seat[i] <= self.clearance * (1 + 1e-6)
         sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], {}, seated)
         if d.ncon:
@@ -540,7 +570,7 @@ class Replayer:
                     near[slot] = dist
                 if slot in gliders and dist < planes.get((g1, g2), (np.inf,))[0]:  # MuJoCo's normal points from geom 1 to geom 2
                     planes[g1, g2] = (dist, -slope if mover_of[g1] else slope, slot)
-                if dist < self.clearance:
+                if dist < self.clearance - CLEARANCE_TOLERANCE:
                     sample.close.append(((self._name(g1), self._name(g2)), dist))
         return sample
 
@@ -566,7 +596,8 @@ class Replayer:
             failure.time = t.time(failure.step)
         n = len(record.measured)
         report.steps += n
-        report.motions.append(MotionSummary(t.motion, n, float(record.displacement.max(initial=0.0)), t.start, t.duration))
+        proven_to = None if record.unproven is None else t.time(record.unproven)
+        report.motions.append(MotionSummary(t.motion, n, float(record.displacement.max(initial=0.0)), t.start, t.duration, proven_to))
 
     def restore_tubes(self) -> None:
         """Every tube standing again (a cell replays several ranges of points in turn)."""
@@ -641,7 +672,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     admissible = [i for i, point in enumerate(program.points) if point.admissible]
     for i, point in enumerate(program.points):
         if not point.admissible:
-            CHECKS["not_admissible"].run(point, None, reports[i])
+            CHECKS["not_admissible"].run(point, program.task, reports[i])
     workers = processes(1 if given and workers is None else workers, len(admissible), POINTS_PER_WORKER if workers is None else 1)
     chunks = point_ranges(admissible, workers)
     geometry = LiftGeometry.from_task(task)

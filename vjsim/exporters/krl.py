@@ -96,7 +96,7 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
     for _, point, moves in sequence.in_order():
         k, l = point.index
         if moves is None:
-            src.append(f"; point ({k}, {l}) left out: not admissible ({point.reason()})")
+            src.append(f"; point ({k}, {l}) left out: not admissible ({point.reason(task.motion.wrist_singularity)})")
             continue
         tag = f"G{k}_{l}"
         st = [status_turn(robot, q) if kuka else None for q in (point.q[0], point.q[-1])]

@@ -97,7 +97,7 @@ def build_sequence(program: Program, robot: Robot, progress: bool = True) -> Mot
     task = program.task
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), PLAN_STEP, build_cell(task, robot, visuals=False, pool=1).reach)
     admissible = [i for i, point in enumerate(program.points) if point.admissible]
-    left_out = [(i, point.reason()) for i, point in enumerate(program.points) if not point.admissible]
+    left_out = [(i, point.reason(program.task.motion.wrist_singularity)) for i, point in enumerate(program.points) if not point.admissible]
     cycles = tqdm(planner.cycles(admissible, program.points, robot.home.copy()), total=len(admissible), desc="plan", unit="point",
                   disable=None if progress else True, leave=False, file=sys.stderr)  # a bar on a terminal only  # fmt: skip
     moves = [PointMoves(i, program.points[i], cycle) for i, cycle in zip(admissible, cycles)]
