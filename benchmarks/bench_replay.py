@@ -8,8 +8,9 @@ Run: ``python benchmarks/bench_replay.py [--baseline COMMIT]``. Prints, per ship
   whose failures must be the same, and with the primitive robot model instead of meshes (KR 6);
 - MuJoCo's kinematics + collision per step of the same cell (the floor under the Python);
 - in the same run, the replay of the baseline commit (default: the last one before the collision
-  model, ``e8bd835``: capsule robots, no gripper fingers, PTP every 0.5° of the leading joint)
-  from a temporary git worktree, on the same tasks.
+  model, ``e8bd835``: capsule robots, no gripper fingers, PTP every 0.5° of the leading joint;
+  ``c17ea94``: the last before exact distances, MuJoCo's box collider and multi-point CCD) from a
+  temporary git worktree, on the same tasks, on one process where it has the option.
 """
 
 from __future__ import annotations
@@ -34,15 +35,18 @@ from vjsim.task import builtin_task_path, load_task
 TASKS = ("paper_box", "kr6_box")
 BASELINE = "e8bd835"
 _OLD = """
-import json, sys, time
+import inspect, json, sys, time
 from vjsim.pipeline import optimize_task
 from vjsim.replay import replay_program
 from vjsim.task import builtin_task_path, load_task
+takes = inspect.signature(replay_program).parameters  # (the robot is an argument since the collision model, workers since processes)
 out = {}
 for name in sys.argv[1:]:
-    program = optimize_task(load_task(builtin_task_path(name))).program
+    task = load_task(builtin_task_path(name))
+    robot = [__import__("vjsim.robots", fromlist=["load_robot"]).load_robot(task.robot)] if "robot" in takes else []
+    program = optimize_task(task, *robot).program
     start = time.perf_counter()
-    replay = replay_program(program)
+    replay = replay_program(program, *robot, **({"workers": 1} if "workers" in takes else {}))
     out[name] = [replay.steps, time.perf_counter() - start, sum(p.passed for p in replay.points)]
 print(json.dumps(out))
 """
