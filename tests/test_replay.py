@@ -602,10 +602,12 @@ def test_a_distance_equal_to_the_clearance_keeps_it_for_both_fingers():
             assert all(f.check == "clearance" and "0.9999 mm apart" in f.detail for p in replay.points for f in p.failures)
 
 
-def test_a_full_contact_buffer_is_an_error_not_a_pass():
+def test_a_full_contact_buffer_is_an_error_not_a_pass(tmp_path, monkeypatch):
     """MuJoCo drops contacts that do not fit its arena: here a cell built with a 60 kB arena and a
     30 mm clearance (every tube near the fingers a pair) stops the replay with exit 3, naming the motion."""
     from vjsim.errors import EnvironmentUnsupported
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its error to MUJOCO_LOG.TXT in the working folder
 
     task = parse_task_text(kr6_cell("full", (4, 4)).replace("pitch = [60.0, 60.0]", "pitch = [16.0, 16.0]"), "full.toml")
     program = optimize_task(task, KR6).program
