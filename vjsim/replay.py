@@ -67,7 +67,7 @@ from .glide import Glide, extent, glide_of
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
 from .robots import Robot
-from .scene import PARK, TUBES, CellModel, build_cell, distance_tolerance
+from .scene import PARK, TUBES, CellModel, build_cell
 from .task import Task
 from .workers import in_processes, processes
 
@@ -214,7 +214,7 @@ class Replayer:
         self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
         self.clearance = cell.clearance
         self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
-        self.tolerance = distance_tolerance(cell.model)  # [m] how far a distance MuJoCo measures may be off: the reserve counts it
+        self.tolerance = cell.distance_tolerance  # [m] how far a distance MuJoCo measures may be off: the reserve counts it
         self.colliders = np.flatnonzero((cell.model.geom_contype > 0) | (cell.model.geom_conaffinity > 0))
         self.mover = cell.geom_mover
         bodies = len(cell.chain) + 1
@@ -445,11 +445,12 @@ class Replayer:
                 sample = measured[fractions[k]] = self._sample(t, k)
             return sample
 
+        step = self.step * (1 + 1e-9)
         if self.every:
             for k in range(n):
                 at(k)
             hops = travel[:, : len(self.stride)].max(axis=1, initial=0.0)
-            return list(range(n)), parts, np.where(hops <= self.step * (1 + 1e-9), hops, np.inf).tolist()
+            return list(range(n)), parts, np.where(hops <= step, hops, np.inf).tolist()
         cum = [0.0, *np.cumsum((travel / self.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
         moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
         by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
@@ -463,7 +464,6 @@ class Replayer:
             return rows[slot]
 
         known = [k for k, s in enumerate(fractions) if s in measured]
-        step = self.step * (1 + 1e-9)
 
         def farthest(i: int, limits: list[tuple[int, float]] | None) -> int:
             """The last sample after ``i`` that a hop under ``limits`` may reach (at least the next)."""

@@ -188,6 +188,11 @@ class CellModel:
         return np.stack([link.corners for link in self.chain] + [_box_corners(np.array([sc.tube_radius, sc.tube_radius, sc.tube_height / 2]))])
 
     @cached_property
+    def distance_tolerance(self) -> float:
+        """How far [m] a distance MuJoCo measures in this cell may be off (:func:`distance_tolerance`)."""
+        return distance_tolerance(self.model)
+
+    @cached_property
     def slot_park(self) -> np.ndarray:
         """Where the tube slots wait, unused ``(S, 3)`` [m] (read-only: the replay parks the unused slots before every motion)."""
         park = _slot_park(np.arange(len(self.slot_geoms)))

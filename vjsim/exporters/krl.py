@@ -93,10 +93,11 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
            f"$ACC.ORI1 = {np.degrees(m.ori_acceleration):.4f} ; deg/s^2", f"$ACC.ORI2 = {np.degrees(m.ori_acceleration):.4f}",
            "$ORI_TYPE = #VAR ; turn the tool linearly from alpha0 to alpha1", "$APO.CDIS = 0",
            f"{out} = FALSE", "PTP HOME_AX"]  # fmt: skip
-    for _, point, moves in sequence.in_order():
+    reasons = dict(sequence.left_out)
+    for i, point, moves in sequence.in_order():
         k, l = point.index
         if moves is None:
-            src.append(f"; point ({k}, {l}) left out: not admissible ({point.reason(task.motion.wrist_singularity)})")
+            src.append(f"; point ({k}, {l}) left out: not admissible ({reasons[i]})")
             continue
         tag = f"G{k}_{l}"
         st = [status_turn(robot, q) if kuka else None for q in (point.q[0], point.q[-1])]

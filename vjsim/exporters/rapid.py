@@ -99,10 +99,11 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
         data.append(f"  CONST jointtarget {tag} := {_joints(robot, q)};")
         return f"    MoveAbsJ {tag}, v5000 \\T:={fixed(duration)}, fine, {TOOL};"
 
+    reasons = dict(sequence.left_out)
     for i, point, mv in sequence.in_order():
         k, l = point.index
         if mv is None:
-            main.append(f"    ! point ({k}, {l}) left out: not admissible ({point.reason(task.motion.wrist_singularity)})")
+            main.append(f"    ! point ({k}, {l}) left out: not admissible ({reasons[i]})")
             continue
         tag = f"g{k}_{l}"
         main += [f"    ! grid point ({k}, {l}): alpha {np.degrees(point.alpha[0]):.3f} -> {np.degrees(point.alpha[1]):.3f} deg, margin {np.degrees(point.margin):.2f} deg",
