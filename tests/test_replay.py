@@ -633,3 +633,25 @@ def test_a_jump_ends_the_motions_proof(clean):
     assert {"proof", "joint_jump", "joint_speed"} <= set(checks), report.failures
     assert "A4 changes 57.30 deg within" in checks["joint_speed"].detail and "discontinuity" in checks["joint_speed"].detail
     assert summary.to_dict()["proven_to"] == pytest.approx(summary.proven_to, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ["paper_box", "kr6_box"])
+def test_the_replay_agrees_with_a_dense_replay(name):
+    """The shipped tasks' first and last admissible points and two more: the pairs the replay fails
+    for collision or clearance are those an independent dense replay (tests/dense.py: every tube in
+    the cell, no lookahead, no glides, samples 0.2 mm apart) finds within the clearance; the paper
+    box's last retreat drives the gripper into link 3 in both. benchmarks/bench_dense.py compares
+    every point."""
+    from dense import dense_failures
+
+    from vjsim.task import builtin_task_path, load_task
+
+    task = load_task(builtin_task_path(name))
+    robot = load_robot(task.robot)
+    program = optimize_task(task, robot).program
+    admissible = [i for i, p in enumerate(program.points) if p.admissible]
+    points = sorted({admissible[0], admissible[-1], *np.random.default_rng(3).choice(admissible, 2, replace=False).tolist()})
+    replayer = Replayer(replay_cell(task, robot), robot, LiftGeometry.from_task(task), 1e-3)
+    mine = {i: {frozenset(f.bodies) for f in _replay_points([i], program, replayer)[0].failures if f.check in ("collision", "clearance")} for i in points}
+    assert mine == dense_failures(program, robot, points)
+    assert (frozenset(("gripper", "link_3")) in mine[admissible[-1]]) == (name == "paper_box")
