@@ -655,3 +655,52 @@ def test_the_replay_agrees_with_a_dense_replay(name):
     mine = {i: {frozenset(f.bodies) for f in _replay_points([i], program, replayer)[0].failures if f.check in ("collision", "clearance")} for i in points}
     assert mine == dense_failures(program, robot, points)
     assert (frozenset(("gripper", "link_3")) in mine[admissible[-1]]) == (name == "paper_box")
+
+
+# (motion, body, where on its collider): the tool in the descent, the arm in the approach, the held tube in
+# the transfer, the fingers grazing a corner
+PLATE_TARGETS = [("descend", "finger_left", "centre"), ("descend", "gripper", "centre"), ("approach", "link_4", "centre"), ("approach", "link_6", "centre"),
+                 ("place", "carried_tube", "centre"), ("lift", "finger_right", "corner"), ("descend", "finger_left", "corner")]  # fmt: skip
+
+
+def test_thin_plates_at_random_instants_are_all_caught(clean):
+    """12 plates 0.3 mm thin, each through a moving collider at a random instant of a random point's
+    motion (its centre, or a finger's corner), at a random angle: every one is caught at that point
+    and motion, between the bodies, no later than the instant (plates that would cut a fixed object
+    or a standing tube are drawn again: those are cell_overlap's)."""
+    rng = np.random.default_rng(30)
+    replayer = _replayer(CELL)
+    cycles, q = [], KR6.home
+    for i, point in enumerate(clean.points):
+        cycles.append(replayer.planner.plan_point(i, point, q))
+        q = cycles[-1].motions[-1].q[-1]
+    cell = replayer.cell
+    data = mujoco.MjData(cell.model)
+    arm, fingers, carried = cell.qpos_slices
+    caught = 0
+    while caught < 12:
+        motion, body, where = PLATE_TARGETS[rng.integers(len(PLATE_TARGETS))]
+        k = int(rng.integers(len(clean.points)))
+        t = next(m for m in cycles[k].motions if m.motion == motion)
+        s = float(rng.uniform(0.1, 0.9))
+        at = t.resample(np.array([0.0, s, 1.0]))
+        data.qpos[arm], data.qpos[fingers] = at.q[1], at.opening[1]
+        if at.holding:
+            data.qpos[carried.start : carried.start + 3] = cell.tube_centres(at.T_tcp[1])
+            mujoco.mju_mat2Quat(data.qpos[carried.start + 3 : carried.stop], at.T_tcp[1, :3, :3].ravel())
+        mujoco.mj_kinematics(cell.model, data)
+        b = mujoco.mj_name2id(cell.model, mujoco.mjtObj.mjOBJ_BODY, body)
+        g = rng.choice([g for g in np.flatnonzero(cell.model.geom_bodyid == b) if cell.model.geom_contype[g]])
+        local = cell.model.geom_aabb[g, :3] + (cell.model.geom_aabb[g, 3:] * rng.choice([-1.0, 1.0], 3) if where == "corner" else 0.0)
+        centre = data.geom_xpos[g] + data.geom_xmat[g].reshape(3, 3) @ local
+        abc = rng.uniform(-180.0, 180.0, 3)
+        plate = f"[[scene.obstacle]]\nxyz = [{', '.join(f'{x:.6f}' for x in centre * 1e3)}]\nabc = [{', '.join(f'{x:.4f}' for x in abc)}]\nsize = [30.0, 30.0, 0.3]\n"
+        crowded = parse_task_text(_with(CELL, plate), "plate.toml")
+        plated = replay_cell(crowded, KR6)
+        if plated.static_overlaps():
+            continue
+        report = _replay_points([k], clean, Replayer(plated, KR6, LiftGeometry.from_task(crowded), 1e-3))[0]
+        instant = t.start + s * t.duration
+        hits = [f for f in report.failures if f.check in ("collision", "clearance") and f.motion == motion and set(f.bodies) == {body, "obstacle_0"}]
+        assert hits and min(f.time for f in hits) <= instant + 1e-9, (motion, body, where, k, s, report.failures)
+        caught += 1
