@@ -338,7 +338,7 @@ def test_another_drop_off_is_never_a_pass(clean):
     task = parse_task_text(CELL.replace("xyz = [0.0, 450.0, 150.0]", "xyz = [0.0, 460.0, 150.0]"), "moved.toml")
     replay = replay_program(clean, KR6, task=task)
     assert replay.differences == ["place"] and not replay.passed
-    assert [f.check for f in replay.points[0].failures] == ["cell"]
+    assert [f.check for f in replay.cell.failures] == ["cell"] and all(p.passed for p in replay.points)  # the cell's failure, not a point's
 
 
 def test_clearance_below_the_step_is_refused(clean):
@@ -429,16 +429,23 @@ def test_tube_pool_reports_what_every_standing_tube_would(program):
 
 def test_box_table_through_an_obstacle_is_caught_once_for_the_cell(clean):
     """Fixed bodies never collide in MuJoCo: an obstacle through the table under the box is found
-    by the cell check (on the first point, naming both), and by nothing else."""
+    by the cell check (the cell's own failure, naming both), and by nothing else; it fails the
+    replay, the report's cell and the JUnit file's own test case, while every point passes."""
+    from vjsim.report import junit_xml, report_dict
     from vjsim.scene import WALL
 
     task = parse_task_text(CELL, "cell.toml")
     under = -(task.scene.tube_height + WALL) * 1e3 - 15.0  # the table's mid-plane [mm]
     crowded = parse_task_text(_with(CELL, f"[[scene.obstacle]]\nxyz = [360.0, 0.0, {under}]\nsize = [40.0, 40.0, 10.0]\n"), "crowded.toml")  # inside the table only
     replay = replay_program(clean, KR6, task=crowded)
-    assert _failures(replay) == {((0, 0), "cell_overlap", "cell")}
-    assert _bodies(replay, "cell_overlap") == {("box", "obstacle_0")}
-    assert "interpenetrate by" in replay.points[0].failures[0].detail
+    assert _failures(replay) == set() and not replay.passed
+    ((failure),) = replay.cell.failures
+    assert (failure.check, failure.motion, failure.bodies) == ("cell_overlap", "cell", ("box", "obstacle_0")) and "interpenetrate by" in failure.detail
+    report = report_dict(clean, replay)
+    assert not report["passed"] and not report["cell"]["passed"] and report["cell"]["failures"][0]["check"] == "cell_overlap"
+    assert report["summary"]["failures"]["cell_overlap"] == 1 and report["summary"]["passed"] == len(clean.points)
+    junit = junit_xml(report)
+    assert '<testcase classname="vjsim.cell" name="cell"' in junit and 'failures="1"' in junit and "the cell cannot work: box and obstacle_0" in junit
 
 
 def test_an_obstacle_through_standing_tubes_is_a_cell_overlap(clean):

@@ -120,3 +120,23 @@ def test_study_file_errors_name_the_file_and_key(tmp_path, capsys):
     assert main(["study", str(_files(tmp_path)), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "8 variants, 32 grid points" in out and "kr6r900sixx" in out
+
+
+def test_a_cell_that_cannot_work_is_never_the_best(tmp_path):
+    """The box moved 100 mm towards the robot puts its table into the pedestal: with or without a
+    replay, its row's verdict is "cell failed" (cell_overlap), and the best is the other variant,
+    although the failed one has at least as many admissible points."""
+    import tomllib
+
+    from vjsim.study import CELL_FAILED, best_variant
+
+    base = tomllib.loads(kr6_cell("study-cell", (2, 2)))
+    rows = []
+    for validate in (False, True):
+        for i, x in enumerate((300.0, 200.0)):
+            rows.append(run_variant(base, {"box.xyz": [x, -60.0, 0.0]}, str(tmp_path / f"{validate}" / str(i)), validate) | {"variant": i})
+    for row in rows:
+        assert (row.get("verdict") == CELL_FAILED) == (row["variant"] == 1), row
+        assert row["variant"] == 0 or json.loads(row["failures"])["cell_overlap"] == 1
+    assert rows[1]["admissible"] >= rows[0]["admissible"]
+    assert best_variant(rows[:2])["variant"] == 0 and best_variant(rows[2:])["variant"] == 0

@@ -100,6 +100,16 @@ class PointReport:
 
 
 @dataclass
+class CellReport:
+    """The verdict of the cell itself, before any point (the cell checks): a cell that cannot work
+    fails the whole replay, not its first point."""
+
+    failures: list[Failure] = field(default_factory=list)
+    passed = PointReport.passed
+    fail = PointReport.fail
+
+
+@dataclass
 class Proximity:
     """Pairs of bodies closer than the clearance along one motion: per pair (named by body, or by
     geom for world geometry), the steps and the smallest signed distance [m] (< 0: penetration)."""
@@ -170,7 +180,7 @@ def check(name: str, summary: str, scope: str = "motion"):
     :class:`MotionRecord` and the point's report, point checks the program point, its cycle and
     report, program checks (of a point before any replay) the program point, the program's task
     and the point's report, cell checks the program's task, the :class:`vjsim.scene.CellModel`
-    validated in and the first point's report."""
+    validated in and the :class:`CellReport`."""
 
     def register(function: Callable) -> Callable:
         CHECKS[name] = Check(name, summary, scope, function)
@@ -387,13 +397,13 @@ def _scene_dict(task: Task) -> dict:
 
 
 @check("cell", "the drop-off validated is the program's own (validate --task with another drop-off never passes)", scope="cell")
-def same_drop_off(mine: Task, cell: CellModel, report: PointReport) -> None:
+def same_drop_off(mine: Task, cell: CellModel, report: CellReport) -> None:
     theirs = cell.task
     if (mine.place_xyz, mine.place_abc) != (theirs.place_xyz, theirs.place_abc):
         report.fail("cell", "place", np.array([0]), f"the drop-off validated ({theirs.source}) is not the program's own: the program's drop-off is not proven")
 
 
 @check("cell_overlap", "the box, its table, the pedestal, the obstacles, the robot's base and the standing tubes do not interpenetrate (MuJoCo never collides fixed bodies)", scope="cell")
-def cell_overlap(mine: Task, cell: CellModel, report: PointReport) -> None:
+def cell_overlap(mine: Task, cell: CellModel, report: CellReport) -> None:
     for a, b, distance in cell.static_overlaps():
         report.fail("cell_overlap", "cell", np.array([0]), f"{a} and {b} interpenetrate by {-distance * 1e3:.1f} mm", bodies=(a, b))

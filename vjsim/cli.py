@@ -89,6 +89,8 @@ def _print_validate(outcome, seconds: float) -> None:
     verdict = "PASSED" if outcome.replay.passed else "FAILED"
     print(f"validation {verdict}: {summary['passed']} of {summary['points']} points passed, {summary['failed']} failed, {summary['not_admissible']} not admissible; "
           f"{summary['steps']} samples measured, step {summary['step_mm']:g} mm")  # fmt: skip
+    for failure in outcome.report["cell"]["failures"]:
+        print(f"  the cell cannot work ({failure['check']}): {failure['detail']}")
     print(f"  cycle time: {summary['cycle_time']:.1f} s for the {summary['points'] - summary['not_admissible']} tubes replayed")
     failed = {check: count for check, count in summary["failures"].items() if count}
     if failed:
@@ -165,7 +167,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
-    from .study import dry_run, load_study, local_cluster, run_study, write_results
+    from .study import CELL_FAILED, best_variant, dry_run, load_study, local_cluster, run_study, write_results
     from .workers import default_workers
 
     study = load_study(args.study)
@@ -194,9 +196,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
     files = write_results(study, outcome.rows, out_dir, plots=not args.no_plots)
     errors = sum(r["status"] == "error" for r in outcome.rows)
     print(f"  {len(outcome.rows)} variants: {outcome.computed} computed, {outcome.reused} already done, {errors} invalid ({outcome.seconds:.1f} s)")
-    ok = [r for r in outcome.rows if r["status"] == "ok" and r["points"]]
-    if ok:
-        best = max(ok, key=lambda r: (r["admissible"] / r["points"], r["worst_margin_deg"] if r["worst_margin_deg"] is not None else -1e9))
+    failed_cells = sum(r.get("verdict") == CELL_FAILED for r in outcome.rows)
+    if failed_cells:
+        print(f"  {failed_cells} variants whose cell cannot work (cell_overlap): never the best")
+    best = best_variant(outcome.rows)
+    if best:
         print(f"  best: variant {best['variant']} ({best['admissible']} of {best['points']} admissible, worst margin {best['worst_margin_deg']} deg)")
     for path in files:
         print(f"  wrote {path}")

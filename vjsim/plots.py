@@ -9,6 +9,7 @@ no pyplot state) and written atomically.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -228,13 +229,13 @@ def _level_order(text: str):
         return (1, 0.0, text)
 
 
-def plot_study_best(rows: list[dict], path: Path) -> None:
-    """study_best.png: per robot (or overall), the best variant — most admissible points, then the
-    largest worst margin — its admissible fraction and worst margin."""
+def plot_study_best(rows: list[dict], path: Path, key_of: Callable[[dict], tuple[float, float]]) -> None:
+    """study_best.png: per robot (or overall), the best of ``rows`` by ``key`` (a row's admissible
+    fraction and a tie-breaker: :func:`vjsim.study.best_key`), its admissible fraction and worst margin."""
     groups: dict[str, dict] = {}
     for row in rows:
         name = str(row.get("robot", "all variants"))
-        key = (row["admissible"] / row["points"], row["worst_margin_deg"] if row["worst_margin_deg"] is not None else -np.inf)
+        key = key_of(row)
         if name not in groups or key > groups[name]["key"]:
             groups[name] = {"key": key, "row": row}
     names = sorted(groups)

@@ -52,6 +52,7 @@ from tqdm import tqdm
 
 from .checks import (
     CHECKS,
+    CellReport,
     MotionRecord,
     MotionSummary,
     PointReport,
@@ -106,7 +107,8 @@ CLEARANCE_TOLERANCE = 1e-9
 @dataclass
 class Replay:
     """The whole replay: a report per grid point, totals, the cell's task and its differences from
-    the program's own cell (task-file keys; empty when the program's own cell was validated)."""
+    the program's own cell (task-file keys; empty when the program's own cell was validated), and
+    the cell's own verdict (:func:`cell_report`)."""
 
     points: list[PointReport]
     steps: int
@@ -114,10 +116,12 @@ class Replay:
     clearance: float
     cell_source: str
     differences: list[str] = field(default_factory=list)
+    cell: CellReport = field(default_factory=CellReport)
 
     @property
     def passed(self) -> bool:
-        return all(p.passed for p in self.points)
+        """Every point passed, in a cell that can work."""
+        return self.cell.passed and all(p.passed for p in self.points)
 
 
 class Steps(NamedTuple):
@@ -666,9 +670,7 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
     reports = [PointReport(point.index) for point in program.points]
     given = cell is not None
     cell = cell or replay_cell(task, robot, clearance)
-    if reports:
-        for c in cell_checks():
-            c.run(program.task, cell, reports[0])
+    verdict = cell_report(program.task, cell)
     admissible = [i for i, point in enumerate(program.points) if point.admissible]
     for i, point in enumerate(program.points):
         if not point.admissible:
@@ -690,7 +692,15 @@ def replay_program(program: Program, robot: Robot, step: float = 1e-3, cell: Cel
         for i, report in zip(chunk, result):
             reports[i].failures += report.failures
             reports[i].steps, reports[i].motions = report.steps, report.motions
-    return Replay(reports, sum(r.steps for r in reports), step, clearance, task.source, cell_differences(program.task, task))
+    return Replay(reports, sum(r.steps for r in reports), step, clearance, task.source, cell_differences(program.task, task), verdict)
+
+
+def cell_report(mine: Task, cell: CellModel) -> CellReport:
+    """The cell checks of a program's task ``mine`` in ``cell``: whether the cell can work at all."""
+    report = CellReport()
+    for c in cell_checks():
+        c.run(mine, cell, report)
+    return report
 
 
 def point_ranges(points: list[int], workers: int) -> list[list[int]]:

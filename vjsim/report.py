@@ -8,7 +8,9 @@ apart, and gives the box's cycle time [s]: every replayed point's cycle end to e
 
 JUnit: a test case per grid point with its cycle time as ``time``; a not admissible point is
 ``<skipped>`` with the optimiser's reason; a failed one has one ``<failure>`` whose text lists
-every failure.
+every failure; a cell that cannot work (``cell.failures``: the box in the pedestal, an obstacle
+through standing tubes, another drop-off than the program's) is a test case of its own, and the
+report's ``passed`` is false whatever its points.
 """
 
 from __future__ import annotations
@@ -36,14 +38,14 @@ def _status(point) -> str:
 
 def report_dict(program: Program, replay: Replay) -> dict:
     """The report as a JSON-ready dict; wall times stay out of it, so it is deterministic."""
-    failures = Counter(f.check for p in replay.points for f in p.failures)
+    failures = Counter(f.check for p in [replay.cell, *replay.points] for f in p.failures)
     statuses = [_status(p) for p in replay.points]
     return {
         "schema": SCHEMA,
         "program": program.task.name,
         "robot": program.robot,
         "passed": replay.passed,
-        "cell": {"task": replay.cell_source, "differs_from_program": replay.differences},
+        "cell": {"task": replay.cell_source, "differs_from_program": replay.differences, "passed": replay.cell.passed, "failures": [f.to_dict() for f in replay.cell.failures]},
         "points": [
             {
                 "index": list(p.index),
@@ -80,8 +82,14 @@ def junit_xml(report: dict) -> str:
     optimiser rejected, one ``<failure>`` listing every failure of a point that failed."""
     summary = report["summary"]
     root = ET.Element("testsuites")
-    suite = ET.SubElement(root, "testsuite", name=f"vjsim {report['program']}", tests=str(summary["points"]), failures=str(summary["failed"]),
+    cell_failed = bool(report["cell"]["failures"])
+    suite = ET.SubElement(root, "testsuite", name=f"vjsim {report['program']}", tests=str(summary["points"] + cell_failed), failures=str(summary["failed"] + cell_failed),
                           errors="0", skipped=str(summary["not_admissible"]), time=f"{summary['cycle_time']:.3f}")  # fmt: skip
+    cell = report["cell"]
+    if cell["failures"]:  # the cell cannot work: a test case of its own, before the points
+        case = ET.SubElement(suite, "testcase", classname=f"vjsim.{report['program']}", name="cell", time="0.000")
+        failure = ET.SubElement(case, "failure", type=",".join(sorted({f["check"] for f in cell["failures"]})), message=f"the cell cannot work: {cell['failures'][0]['detail']}")
+        failure.text = "\n".join(f"{f['check']}: {f['detail']}" for f in cell["failures"])
     for point in report["points"]:
         k, l = point["index"]
         case = ET.SubElement(suite, "testcase", classname=f"vjsim.{report['program']}", name=f"point ({k}, {l})", time=f"{point['cycle_time']:.3f}")

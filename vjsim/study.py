@@ -29,6 +29,7 @@ import os
 import socket
 import time
 import tomllib
+from collections import Counter
 from collections.abc import Callable, Iterator
 from concurrent.futures import CancelledError
 from dataclasses import dataclass
@@ -44,6 +45,7 @@ from .program import program_json
 from .task import parse_task_dict
 
 SAMPLES = ("grid", "random")
+CELL_FAILED = "cell failed"  # a row's verdict where the cell cannot work (cell_overlap): never the best, whatever its points
 COLUMNS = ["variant", "status", "error", "points", "admissible", "worst_margin_deg", "mean_margin_deg", "cycle_time_s", "verdict", "passed",
            "failed", "failures", "seconds", "worker", "hash"]  # fmt: skip
 RESUBMITS = 3  # a variant whose inputs were lost with their workers is submitted again this often
@@ -192,15 +194,30 @@ def variant_hash(task_dict: dict | None, raw: dict, validate: bool) -> str:
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def workable(rows: list[dict]) -> list[dict]:
+    """The rows of variants that ran and whose cell can work: the only candidates for the best."""
+    return [r for r in rows if r["status"] == "ok" and r.get("points") and r.get("verdict") != CELL_FAILED]
+
+
+def best_variant(rows: list[dict]) -> dict | None:
+    """The best of :func:`workable` ``rows``: most admissible points, then the largest worst margin (None: none)."""
+    return max(workable(rows), key=best_key, default=None)
+
+
+def best_key(row: dict) -> tuple[float, float]:
+    return row["admissible"] / row["points"], row["worst_margin_deg"] if row["worst_margin_deg"] is not None else -np.inf
+
+
 def run_variant(base: dict, overrides: dict, folder: str, validate: bool) -> dict:
     """One variant, on a worker: the task, its optimisation (and replay), written into ``folder``
     as one set with ``result.json`` last; returns its row."""
     import tomli_w
 
     from .pipeline import optimize_task
-    from .replay import replay_program
+    from .replay import cell_report, replay_program
     from .report import report_dict
     from .robots import load_robot
+    from .scene import build_cell
 
     start = time.perf_counter()
     folder = Path(folder)
@@ -226,9 +243,14 @@ def run_variant(base: dict, overrides: dict, folder: str, validate: bool) -> dic
         if validate:
             report = report_dict(program, replay_program(program, robot, workers=1))
             s = report["summary"]
-            row |= {"cycle_time_s": s["cycle_time"], "verdict": "pass" if report["passed"] else "fail", "passed": s["passed"], "failed": s["failed"],
+            verdict = CELL_FAILED if not report["cell"]["passed"] else "pass" if report["passed"] else "fail"
+            row |= {"cycle_time_s": s["cycle_time"], "verdict": verdict, "passed": s["passed"], "failed": s["failed"],
                     "failures": json.dumps({k: v for k, v in s["failures"].items() if v})}  # fmt: skip
             writers[folder / "report.json"] = _writer(json.dumps(report, indent=1) + "\n")
+        else:  # no replay, but a cell that cannot work is known without one
+            cell = cell_report(task, build_cell(task, robot, visuals=False, pool=1))
+            if not cell.passed:
+                row |= {"verdict": CELL_FAILED, "failures": json.dumps(dict(Counter(f.check for f in cell.failures)))}
     row["seconds"] = round(time.perf_counter() - start, 3)
     writers[folder / "result.json"] = _writer(json.dumps({"hash": row["hash"], "row": row}, indent=1) + "\n")
     folder.mkdir(parents=True, exist_ok=True)
@@ -348,7 +370,8 @@ def write_results(study: Study, rows: list[dict], out_dir: Path, plots: bool = T
         fraction = np.array([r["admissible"] / r["points"] for r in ok])
         worst = np.array([np.nan if r["worst_margin_deg"] is None else r["worst_margin_deg"] for r in ok])
         writers[out_dir / "study_map.png"] = lambda path: plot_study_map(axes, fraction, worst, path)
-        writers[out_dir / "study_best.png"] = lambda path: plot_study_best(ok, path)
+        if workable(rows):
+            writers[out_dir / "study_best.png"] = lambda path: plot_study_best(workable(rows), path, best_key)
     return write_set(writers)
 
 
