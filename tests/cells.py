@@ -1,4 +1,4 @@
-"""Small task files (TOML text: mm, degrees) that several test modules share."""
+"""Small task files (TOML text: mm, degrees) that several test modules share, and the proof an export needs."""
 
 
 def paper_cell(name: str, count: tuple[int, int] = (2, 2)) -> str:
@@ -32,3 +32,12 @@ pitch = [60.0, 60.0]
 height = 100.0
 """
     return text + ("[place]\nxyz = [0.0, 450.0, 150.0]\nabc = [0.0, 0.0, 180.0]\n" if place else "")
+
+
+def proven(program, robot, report: dict | None = None):
+    """The proof of ``program`` (:class:`vjsim.report.Proof`) from ``report`` or a replay of it: what
+    :func:`vjsim.exporters.export_program` asks before it writes anything."""
+    from vjsim.replay import replay_program
+    from vjsim.report import Proof, report_dict
+
+    return Proof.of(program, report or report_dict(program, replay_program(program, robot)))

@@ -135,6 +135,7 @@ def test_export_end_to_end(tmp_path):
     task.write_text(CLEAN_TASK)
     out = tmp_path / "run"
     assert run_cli("optimize", str(task), "--out", str(out), "--no-plots").returncode == 0
+    assert run_cli("validate", str(out / "program.json"), "--no-plots").returncode == 0  # its proof, beside it
     result = run_cli("export", str(out / "program.json"), "--krl", str(tmp_path / "krl"), "--base", "box")
     assert result.returncode == 0, result.stderr
     assert sorted(p.name for p in (tmp_path / "krl").iterdir()) == ["clean_cell.dat", "clean_cell.src"]
@@ -203,6 +204,7 @@ def test_export_shows_its_planning_on_a_terminal_and_not_in_a_log(tmp_path, smal
 
     path = tmp_path / "program.json"
     write_program(small_program, path)
+    assert run_cli("validate", str(path), "--no-plots").returncode in (0, 1)  # its proof beside it (some points are not admissible)
     code, shown = _on_a_terminal(["export", str(path), "--out", str(tmp_path / "terminal")])
     assert code == 0, shown
     bars = [line for line in shown.replace("\r", "\n").splitlines() if line.startswith("plan:")]

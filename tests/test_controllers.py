@@ -7,6 +7,7 @@ import re
 import mujoco
 import numpy as np
 import pytest
+from cells import proven
 
 from vjsim.cli import main
 from vjsim.errors import InputError
@@ -17,7 +18,7 @@ from vjsim.geometry import rotation_angle_between
 from vjsim.pipeline import optimize_task
 from vjsim.program import write_program
 from vjsim.replay import replay_program
-from vjsim.report import report_dict
+from vjsim.report import report_dict, write_report
 from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
@@ -143,7 +144,7 @@ def _motion_durations(report, index):
 def test_rapid_reads_back_as_the_program(tmp_path, programs):
     program, robot, report = programs["irb2400"]
     task = program.task
-    (path,) = export_program(program, robot, tmp_path, "rapid", ExportOptions(name="abb cell", base="box"))
+    (path,) = export_program(program, robot, tmp_path, "rapid", ExportOptions(name="abb cell", base="box"), proven(program, robot, report))
     text = path.read_bytes().decode("ascii")
     assert path.name == "abb_cell.mod" and text.startswith("MODULE abb_cell\r\n") and text.rstrip().endswith("ENDMODULE")
     robtargets = {n: (_floats(p), _floats(o), tuple(int(c) for c in _floats(c))) for n, p, o, c in
@@ -188,8 +189,8 @@ def test_rapid_reads_back_as_the_program(tmp_path, programs):
 
 
 def test_rapid_positions_relative_to_the_base(tmp_path, programs):
-    program, robot, _ = programs["irb2400"]
-    (path,) = export_program(program, robot, tmp_path, "rapid", ExportOptions(name="abb", base="robot"))
+    program, robot, report = programs["irb2400"]
+    (path,) = export_program(program, robot, tmp_path, "rapid", ExportOptions(name="abb", base="robot"), proven(program, robot, report))
     text = path.read_text()
     assert "wobj_box" not in text and "\\WObj" not in text
     (position,) = re.findall(rf"CONST robtarget g1_2_pick := \[\[{NUMBERS}\]", text)
@@ -210,7 +211,7 @@ def _tp_positions(text):
 def test_tp_reads_back_as_the_program(tmp_path, programs):
     program, robot, report = programs["lrmate200ic"]
     task = program.task
-    (path,) = export_program(program, robot, tmp_path, "tp", ExportOptions(name="fanuc cell", base="box", grip_output=3))
+    (path,) = export_program(program, robot, tmp_path, "tp", ExportOptions(name="fanuc cell", base="box", grip_output=3), proven(program, robot, report))
     text = path.read_bytes().decode("ascii")
     assert path.name == "FANUC_CELL.ls" and text.startswith("/PROG  FANUC_CELL\r\n") and text.rstrip().endswith("/END")
     main_lines = re.findall(r"^\s*(\d+):\s+(.*?)\s*;\s*$", text.split("/MN")[1].split("/POS")[0], flags=re.MULTILINE)
@@ -258,8 +259,8 @@ def test_tp_reads_back_as_the_program(tmp_path, programs):
 
 def test_tp_positions_in_the_world_frame(tmp_path, programs):
     """With base = robot, P[] are in UFRAME 0, FANUC's world: on J1 at J2's height."""
-    program, robot, _ = programs["lrmate200ic"]
-    (path,) = export_program(program, robot, tmp_path, "tp", ExportOptions(name="w"))
+    program, robot, report = programs["lrmate200ic"]
+    (path,) = export_program(program, robot, tmp_path, "tp", ExportOptions(name="w"), proven(program, robot, report))
     text = path.read_text()
     assert "UFRAME_NUM=0" in text and "UFRAME[1]" not in text
     positions = _tp_positions(text)
@@ -274,7 +275,7 @@ def test_tp_refuses_speeds_it_would_round(tmp_path):
     robot = load_robot(task.robot)
     program = optimize_task(task, robot).program
     with pytest.raises(InputError, match="motion.cp_speed: .*200.5 mm/sec"):
-        export_program(program, robot, tmp_path, "tp", ExportOptions(name="odd"))
+        export_program(program, robot, tmp_path, "tp", ExportOptions(name="odd"), proven(program, robot))
     assert list(tmp_path.iterdir()) == []
 
 
@@ -293,5 +294,6 @@ def test_cli_default_formats_by_vendor(tmp_path, programs):
     for name, expected in (("irb2400", "abb-cell.mod"), ("lrmate200ic", "FANUC_CELL.ls")):
         path = tmp_path / f"{name}.json"
         write_program(programs[name][0], path)
-        assert main(["export", str(path), "--out", str(tmp_path / name)]) == 0
+        write_report(programs[name][2], tmp_path / f"{name}.report.json")
+        assert main(["export", str(path), "--report", str(tmp_path / f"{name}.report.json"), "--out", str(tmp_path / name)]) == 0
         assert [p.name for p in (tmp_path / name).iterdir()] == [expected.replace("-", "_")]

@@ -6,13 +6,15 @@ import json
 import mujoco
 import numpy as np
 import pytest
-from cells import kr6_cell
+from cells import kr6_cell, proven
 
 from vjsim.cli import main
-from vjsim.exporters import ExportOptions, default_format, export_program
+from vjsim.exporters import ExportOptions, default_format, export_program, trajectory
+from vjsim.exporters.sequence import build_sequence
+from vjsim.files import write_set
 from vjsim.pipeline import optimize_task
 from vjsim.replay import replay_program
-from vjsim.report import report_dict
+from vjsim.report import report_dict, write_report
 from vjsim.robots import load_robot
 from vjsim.scene import build_cell
 from vjsim.task import parse_task_text
@@ -23,7 +25,7 @@ OBSTACLE = "[[scene.obstacle]]\nxyz = [300.0, -60.0, 50.0]\nsize = [20.0, 20.0, 
 
 def _rows(path):
     with open(path, newline="") as f:
-        reader = csv.DictReader(f)
+        reader = csv.DictReader(line for line in f if not line.startswith("#"))
         return reader.fieldnames, list(reader)
 
 
@@ -35,7 +37,7 @@ def program():
 
 def test_csv_is_the_validated_trajectory(tmp_path, program):
     robot = load_robot(program.robot)
-    (path,) = export_program(program, robot, tmp_path, "csv", ExportOptions(name="traj cell"))
+    (path,) = export_program(program, robot, tmp_path, "csv", ExportOptions(name="traj cell"), proven(program, robot))
     assert path.name == "traj_cell.csv"
     fields, rows = _rows(path)
     assert fields[:4] == ["k", "l", "motion", "t_s"] and fields[-2:] == ["opening_m", "holding"]
@@ -66,7 +68,7 @@ def test_csv_replays_to_the_verdict_of_validate(tmp_path, program):
     task = parse_task_text(TEXT + OBSTACLE, "crowded.toml")
     robot = load_robot(task.robot)
     crowded = type(program)(task, program.T_flange_tcp, program.points, program.admissible_before)
-    (path,) = export_program(crowded, robot, tmp_path, "csv", ExportOptions(name="crowded"))
+    (path,) = write_set(trajectory.files(build_sequence(crowded, robot), tmp_path, ExportOptions(name="crowded")))  # (the format's own writer: export_program writes only proven programs)
     _, rows = _rows(path)
     cell = build_cell(task, robot, visuals=False, pool=1)
     m, d = cell.model, mujoco.MjData(cell.model)
@@ -92,6 +94,7 @@ def test_cli_formats_default_and_refusals(tmp_path, program, capsys):
 
     path = tmp_path / "program.json"
     write_program(program, path)
+    write_report(report_dict(program, replay_program(program, load_robot(program.robot))), tmp_path / "report.json")  # beside it: its proof
     assert default_format(load_robot("kr6r700sixx")) == "krl" and default_format(load_robot("irb2400")) == "rapid"
     assert main(["export", str(path), "--out", str(tmp_path / "k")]) == 0  # a KUKA arm: KRL
     assert sorted(p.name for p in (tmp_path / "k").iterdir()) == ["traj.dat", "traj.src"]
@@ -105,3 +108,48 @@ def test_cli_formats_default_and_refusals(tmp_path, program, capsys):
     assert not any((tmp_path / n).exists() for n in "xyz")
     data = json.loads(path.read_text())
     assert data["robot"] == "kr6r700sixx"
+
+
+def _header(path) -> str:
+    return "\n".join(line for line in path.read_text().splitlines()[:12])
+
+
+def test_only_a_proven_program_is_exported_and_says_so(tmp_path, program, capsys):
+    """export needs the program's own report: a failed one is refused (exit 1, naming the points,
+    nothing written), one of another program too (exit 2, program_hash), a missing one (exit 2,
+    --report); --only-passed proves the rest again and writes it, the failed point as a comment
+    saying why; every file's header states the program's hash, the verdict and the cycle time."""
+    from vjsim.program import program_hash, write_program
+
+    robot = load_robot(program.robot)
+    task = parse_task_text(TEXT + OBSTACLE, "crowded.toml")
+    crowded = type(program)(task, program.T_flange_tcp, program.points, program.admissible_before)
+    for name, p in (("clean", program), ("crowded", crowded)):
+        (tmp_path / name).mkdir()
+        write_program(p, tmp_path / name / "program.json")
+    write_report(report_dict(crowded, replay_program(crowded, robot)), tmp_path / "crowded" / "report.json")
+    clean_report = report_dict(program, replay_program(program, robot))
+    write_report(clean_report, tmp_path / "clean" / "report.json")
+    capsys.readouterr()
+
+    def export(name, *argv):
+        code = main(["export", str(tmp_path / name / "program.json"), *argv])
+        return code, capsys.readouterr()
+
+    code, out = export("crowded", "--out", str(tmp_path / "refused"))
+    assert code == 1 and "1 points failed their proof ((0, 0) collision in" in out.err and "--only-passed" in out.err and not (tmp_path / "refused").exists()
+    code, out = export("crowded", "--report", str(tmp_path / "clean" / "report.json"), "--out", str(tmp_path / "other"))
+    assert code == 2 and "program_hash" in out.err and "another program" in out.err and not (tmp_path / "other").exists()
+    (tmp_path / "clean" / "report.json").rename(tmp_path / "clean" / "kept.json")
+    code, out = export("clean", "--out", str(tmp_path / "missing"))
+    assert code == 2 and "--report" in out.err and "vjsim validate" in out.err and not (tmp_path / "missing").exists()
+
+    code, out = export("crowded", "--only-passed", "--out", str(tmp_path / "passed"))
+    assert code == 0, out.err
+    src = (tmp_path / "passed" / "traj.src").read_text()
+    assert "; point (0, 0) left out: not admissible (failed its proof: " in src and "G0_1_TOP" in src and "G0_0_TOP" not in src
+    assert "program sha256 " in src and "proof PASSED by vjsim validate: 3 points proven, 1 left out" in src
+    code, out = export("clean", "--report", str(tmp_path / "clean" / "kept.json"), "--format", "csv", "--out", str(tmp_path / "csv"))
+    assert code == 0, out.err
+    header = _header(tmp_path / "csv" / "traj.csv")
+    assert f"# program sha256 {program_hash(program)}" in header and f"proven cycle time {clean_report['summary']['cycle_time']:.3f} s" in header

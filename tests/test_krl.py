@@ -5,10 +5,11 @@ import re
 
 import numpy as np
 import pytest
+from cells import proven
 
 import vjsim
 from vjsim.errors import InputError
-from vjsim.exporters import ExportOptions, export_program
+from vjsim.exporters import ExportOptions, check_format, export_program
 from vjsim.exporters.krl import krl_name, status_turn
 from vjsim.geometry import abc_to_matrix, inverse, matrix_to_abc
 from vjsim.pipeline import optimize_task
@@ -104,7 +105,7 @@ def test_positions_reproduce_the_program(tmp_path, program, base):
 
 def _krl(program, robot, folder, options):
     """The KRL export's (.src, .dat) paths."""
-    paths = export_program(program, robot, folder, "krl", options)
+    paths = export_program(program, robot, folder, "krl", options, proven(program, robot))
     return sorted(paths, key=lambda p: p.suffix != ".src")
 
 
@@ -151,9 +152,8 @@ def test_non_kuka_robot_exports_without_status(tmp_path):
     text = dat.read_text()
     assert "is not a KUKA robot" in text and ", S " not in text
     assert "E6AXIS G0_0_TOP_AX" in text or not program.points[0].admissible
-    abb = parse_task_text(TASK.replace('"kr6r700sixx"', '"irb2400"').replace("300.0, -60.0, 0.0", "900.0, -60.0, 300.0"), "abb.toml")
     with pytest.raises(InputError, match="format: krl is the language of KUKA controllers; irb2400 is ABB's: use --format rapid"):
-        export_program(optimize_task(abb, load_robot("irb2400")).program, load_robot("irb2400"), tmp_path / "never", "krl", ExportOptions(name="abb"))
+        check_format(load_robot("irb2400"), "krl")  # (export_program and the command's first check)
 
 
 def test_motion_parameters_are_the_validated_ones(tmp_path):

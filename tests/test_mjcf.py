@@ -136,14 +136,14 @@ def test_an_installed_wheel_finds_the_models(tmp_path):
     installed = {p.relative_to(tmp_path / "site").as_posix() for p in (tmp_path / "site" / "vjsim").rglob("*.py")}
     source = {p.relative_to(top).as_posix() for p in (top / "vjsim").rglob("*.py") if "mjcf" not in p.relative_to(top / "vjsim").parts[:1]}
     assert source <= installed, f"left out of the wheel: {sorted(source - installed)}"
-    # the installed copy, run from outside the checkout, optimises a shipped task and exports it for the controller
+    # the installed copy, run from outside the checkout, optimises a shipped task, proves it and exports it for the controller
     work = tmp_path / "elsewhere"
     work.mkdir()
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), *(p for p in sys.path if p and "site-packages" in p)]), "MUJOCO_GL": "disable"}
     task = tmp_path / "site" / "vjsim" / "tasks" / "kr6_box.toml"
-    for args in (["optimize", str(task), "--out", "out", "--no-plots"], ["export", "out/program.json", "--out", "krl"]):
+    for args in (["optimize", str(task), "--out", "out", "--no-plots"], ["validate", "out/program.json", "--no-plots"], ["export", "out/program.json", "--out", "krl"]):
         run = subprocess.run([sys.executable, "-I", "-m", "vjsim", *args], cwd=work, env=env, capture_output=True, text=True)
-        assert run.returncode == 0, (args, run.stderr[-2000:])
+        assert run.returncode == (1 if args[0] == "validate" else 0), (args, run.stderr[-2000:])  # (validate: 20 points not admissible, none failed)
     assert sorted(p.suffix for p in (work / "krl").iterdir()) == [".dat", ".src"]
 
 

@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 import pytest
-from cells import paper_cell
+from cells import paper_cell, proven
 
 from vjsim.cli import main
 from vjsim.exporters import ExportOptions, export_program
@@ -157,7 +157,7 @@ def test_place_writes_the_placed_task_which_reads_back_and_exports_its_base(tmp_
     assert data["C"]["xyz_mm"] == pytest.approx([v * 1e3 for v in placed.box_xyz]) and data["C0"]["xyz_mm"] == [250.0, -240.0, -250.0]
     assert data["after"]["admissible"] >= data["before"]["admissible"] and 2 <= data["evaluations"]["exact"] <= 7
     (tmp_path / "krl").mkdir()
-    (src,) = [p for p in export_program(program, PAPER, tmp_path / "krl", "krl", ExportOptions(name="small", base="box")) if p.suffix == ".dat"]
+    (src,) = [p for p in export_program(program, PAPER, tmp_path / "krl", "krl", ExportOptions(name="small", base="box"), proven(program, PAPER)) if p.suffix == ".dat"]
     frame = re.search(r"DECL FRAME BASE_BOX = \{X ([-\d.]+), Y ([-\d.]+), Z ([-\d.]+), A ([-\d.]+)", src.read_text())
     assert [float(v) for v in frame.groups()] == pytest.approx([*data["C"]["xyz_mm"], data["C"]["abc_deg"][0]], abs=1e-6)
     assert "placement of small-box" in capsys.readouterr().out

@@ -77,6 +77,7 @@ def program_file(tmp_path_factory):
     task = folder / "cell.toml"
     task.write_text(GOOD)
     assert main(["optimize", str(task), "--out", str(folder), "--no-plots"]) == 0
+    assert main(["validate", str(folder / "program.json"), "--no-plots"]) in (0, 1)  # its report beside it: what export asks
     return folder / "program.json"
 
 
@@ -356,3 +357,21 @@ def test_malformed_render_reports(tmp_path, program_file, text, egl):
                             capture_output=True, text=True, check=False)  # fmt: skip
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1 and str(report) in result.stderr, result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report.json"]
+
+
+def test_a_report_of_another_program_is_refused_by_its_readers(tmp_path, program_file):
+    """render's --report (pipeline.load_statuses) and export read a report only of their own
+    program: one with the same number of points but another program's hash is one line naming
+    the file and program_hash, exit 2."""
+    from vjsim.errors import InputError
+    from vjsim.pipeline import load_statuses
+    from vjsim.program import read_program
+    from vjsim.robots import load_robot
+
+    program = read_program(program_file)
+    other = tmp_path / "report.json"
+    data = json.loads((program_file.parent / "report.json").read_text())
+    other.write_text(json.dumps(data | {"program_hash": "0" * 64}))
+    with pytest.raises(InputError, match=r"report.json: program_hash: is the report of another program"):
+        load_statuses(program, load_robot(program.robot), other)
+    assert load_statuses(program, load_robot(program.robot), program_file.parent / "report.json")[1] is None

@@ -366,6 +366,25 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _export_proven(program, robot, report: dict, report_path: Path, out_dir: Path, sequence=None, fmt: str | None = None) -> tuple[list[Path], str]:
+    """``run``'s and ``demo``'s export: the program in ``fmt`` (default its robot's own format),
+    positions in the box frame (the box frame is where the user puts the box), into
+    ``out_dir/FORMAT/`` — only where its proof in ``report`` passed. The files written, and a line
+    saying what was exported or why not."""
+    from .errors import Unproven
+    from .exporters import ExportOptions, default_format, export_program
+    from .files import prepare_output_dir
+    from .report import Proof
+
+    fmt = fmt or default_format(robot)
+    try:
+        proof = Proof.of(program, report, str(report_path))
+    except Unproven as refusal:
+        return [], f"{fmt} export refused: {refusal}"
+    paths = export_program(program, robot, prepare_output_dir(out_dir / fmt, "--out"), fmt, ExportOptions(name=program.task.name, base="box"), proof, sequence=sequence)
+    return paths, f"{fmt} export (BASE: the box frame) of the proven program, cycle time {proof.cycle_time:.1f} s: {out_dir / fmt}"
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .files import prepare_output_dir
     from .task import load_task
@@ -389,6 +408,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     outcome = run_task(task, robot, out_dir, not args.no_plots, step, clearance, workers, _print_optimize, placed)
     optimized, validated = outcome.optimized, outcome.validated
     _print_validate(validated, outcome.validate_seconds)
+    exported, said = _export_proven(optimized.program, robot, validated.report, out_dir / "report.json", out_dir)
+    print(said)
+    for path in exported:
+        print(f"  wrote {path}")
     if backend is None:
         print(f"video skipped: {skipped}")
     else:
@@ -401,9 +424,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from .exporters import ExportOptions, default_format, export_program
+    import dataclasses
+
+    from .exporters import ExportOptions, check_format, default_format, export_program
+    from .exporters.sequence import build_sequence
     from .files import prepare_output_dir
     from .program import check_commandable, read_program
+    from .replay import replay_program
+    from .report import Proof, read_report, report_dict
     from .robots import load_robot
 
     if (args.out is None) == (args.krl is None):
@@ -414,16 +442,32 @@ def _cmd_export(args: argparse.Namespace) -> int:
     robot = load_robot(program.robot)
     check_commandable(program, robot, args.program)  # before the output folder exists (the library checks again before it writes)
     fmt = "krl" if args.krl is not None else args.format or default_format(robot)
+    check_format(robot, fmt, args.program)
     try:
         options = ExportOptions(name=args.name or program.task.name, base=args.base, grip_output=args.out_grip)
     except InputError as error:  # the library names its fields; the command line, its flags
         flag = {"base": "--base", "grip_output": "--out-grip"}[error.key]
         raise InputError(str(error).split(": ", 1)[1], key=flag) from None
+    report_path = Path(args.report) if args.report else Path(args.program).parent / "report.json"
+    if not report_path.is_file():
+        raise InputError(f"no validation report of {args.program} at {report_path}: run 'vjsim validate {args.program}' first (only a proven program is exported)", key="--report")
+    report = read_report(report_path, program)
+    failed = {i for i, p in enumerate(report["points"]) if p["status"] == "failed"}
+    reasons = {}
+    cell = report["cell"]
+    if failed and args.only_passed and not cell["failures"] and not cell["differs_from_program"]:  # the rest, proven anew: without the failed points the cycle is another
+        reasons = {i: "failed its proof: " + report["points"][i]["failures"][0]["detail"] for i in failed}
+        program = dataclasses.replace(program, points=[dataclasses.replace(p, admissible=False) if i in failed else p for i, p in enumerate(program.points)])
+        print(f"--only-passed: {len(failed)} points left out; proving the other {program.admissible} again")
+        summary = report["summary"]
+        report = report_dict(program, replay_program(program, robot, step=summary["step_mm"] * 1e-3, clearance=summary["clearance_mm"] * 1e-3))
+        report_path = Path(f"{report_path} (its passed points, proven again)")
+    proof = Proof.of(program, report, str(report_path))
     option = "--krl" if args.krl is not None else "--out"
     folder = prepare_output_dir(args.krl or args.out, option)
-    paths = export_program(program, robot, folder, fmt, options, source=args.program)
+    paths = export_program(program, robot, folder, fmt, options, proof, source=args.program, sequence=build_sequence(program, robot, reasons=reasons))
     left_out = len(program.points) - program.admissible
-    print(f"{fmt} export of {program.task.name}: {program.admissible} grid points" + (f", {left_out} left out (not admissible)" if left_out else ""))
+    print(f"{fmt} export of {program.task.name}: {program.admissible} grid points, proven (cycle time {proof.cycle_time:.1f} s)" + (f", {left_out} left out" if left_out else ""))
     for path in paths:
         print(f"  wrote {path}")
     return EXIT_OK
@@ -437,7 +481,6 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     out = prepare_output_dir(args.out, "--out")
     backend, skipped = _video_backend(args)  # before anything imports mujoco
-    from .exporters import ExportOptions, export_program
     from .exporters.sequence import build_sequence
     from .pipeline import run_task
     from .report import point_statuses
@@ -453,8 +496,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     optimized, validated, t_validate = outcome.optimized, outcome.validated, outcome.validate_seconds
     program = optimized.program
     sequence = build_sequence(program, robot, progress=not args.quiet)  # the validated cycle, planned once for the export and the films
-    krl = export_program(program, robot, prepare_output_dir(out / "krl", "--out"), "krl", ExportOptions(name=task.name, base="box"), sequence=sequence)  # BASE: where to put the box
-    files = optimized.files + validated.files + krl
+    exported, export = _export_proven(program, robot, validated.report, out / "report.json", out, sequence, "krl")  # (the paper's robot is generic: KRL, the demo's language)
+    files = optimized.files + validated.files + exported
     video = f"skipped: {skipped}"
     if backend is not None:
         from .render import FilmJob, RenderOptions, render_films
@@ -483,6 +526,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                               + (", ".join(f"{check} {count}" for check, count in summary["failures"].items() if count and check != "not_admissible") or "none")),
         ("cycle time", f"{summary['cycle_time']:.1f} s ({summary['cycle_time'] / 60:.1f} min) to unload the {n - summary['not_admissible']} admissible tubes "
                        f"at {100 * task.motion.ptp_override:g} % PTP override, {task.motion.cp_speed * 1e3:g} mm/s LIN (cycle_time.png)"),
+        ("controller program", export),
         ("video", video),
         ("total", f"{time.perf_counter() - start:.1f} s"),
     ]  # fmt: skip
@@ -547,6 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--name", help="program name (default: from the task name)")
     export.add_argument("--base", choices=["robot", "box"], default="robot", help="positions relative to the robot base or to the box frame (KRL $BASE, RAPID wobjdata, TP UFRAME[1])")
     export.add_argument("--out-grip", type=int, default=1, help="gripper output N: KRL $OUT[N], RAPID signal DO<N>, TP DO[N] (default 1)")
+    export.add_argument("--report", metavar="F", help="the validation report of this program (default: report.json beside it); a program whose proof failed is not exported")
+    export.add_argument("--only-passed", action="store_true", help="leave the failed points out, prove the rest again (the cycle changes without them) and export it if it passes")
     export.set_defaults(run=_cmd_export)
 
     render = sub.add_parser("render", help="render the unload off-screen to mp4 or gif (EGL or OSMesa)")

@@ -36,3 +36,9 @@ class EnvironmentUnsupported(VjsimError):
     """The machine cannot do the job (for example no OpenGL context for rendering)."""
 
     exit_code = EXIT_ENVIRONMENT
+
+
+class Unproven(VjsimError):
+    """A program whose proof failed, where only a proven one may go (an export): exit 1, as a failed check."""
+
+    exit_code = EXIT_CHECK_FAILED

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -18,8 +17,7 @@ from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
 from .program import FINGER_CAP, Program, ProgramPoint, program_json
 from .replay import Replay, replay_program
-from .report import SCHEMA as REPORT_SCHEMA
-from .report import STATUSES, junit_xml, point_statuses, report_dict, write_report
+from .report import junit_xml, point_statuses, read_report, report_dict, write_report
 from .robots import Robot
 from .task import Task
 
@@ -207,14 +205,4 @@ def load_statuses(program: Program, robot: Robot, report_path: Path) -> tuple[li
     if not report_path.is_file():
         report = report_dict(program, replay_program(program, robot))
         return point_statuses(report), f"no report at {report_path}: replayed the program to colour the tubes"
-    try:
-        report = json.loads(report_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError) as error:
-        raise InputError(f"cannot read the report ({type(error).__name__}: {error})", source=str(report_path)) from None
-    points = report.get("points") if isinstance(report, dict) else None
-    if not (isinstance(report, dict) and report.get("schema") == REPORT_SCHEMA and isinstance(points, list) and len(points) == len(program.points)):
-        raise InputError(f"not a {REPORT_SCHEMA} report of this program's {len(program.points)} points", source=str(report_path))
-    for i, point in enumerate(points):
-        if not (isinstance(point, dict) and point.get("status") in STATUSES):
-            raise InputError(f"expected a status ({', '.join(STATUSES)})", source=str(report_path), key=f"points[{i}].status")
-    return point_statuses(report), None
+    return point_statuses(read_report(report_path, program)), None

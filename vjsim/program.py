@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -164,6 +165,12 @@ def decode_array(value: Any) -> np.ndarray:
 def program_json(program: Program) -> str:
     """The text of program.json: compact, deterministic for the same program."""
     return json.dumps(program_to_dict(program), separators=(",", ":"), allow_nan=False) + "\n"
+
+
+def program_hash(program: Program) -> str:
+    """The program's SHA-256 (hex) over its normalised program.json text: what ties a report and an
+    export to the one program (a schema-1 file hashes as the schema-2 file it reads as)."""
+    return hashlib.sha256(program_json(program).encode("utf-8")).hexdigest()
 
 
 def write_program(program: Program, path: str | Path) -> None:

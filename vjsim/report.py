@@ -16,13 +16,16 @@ report's ``passed`` is false whatever its points.
 from __future__ import annotations
 
 import json
+import math
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .checks import CHECKS
+from .errors import InputError, Unproven
 from .files import write_text
-from .program import Program
+from .program import Program, program_hash
 from .replay import Replay
 
 SCHEMA = "vjsim.report/2"
@@ -43,6 +46,7 @@ def report_dict(program: Program, replay: Replay) -> dict:
     return {
         "schema": SCHEMA,
         "program": program.task.name,
+        "program_hash": program_hash(program),
         "robot": program.robot,
         "passed": replay.passed,
         "cell": {"task": replay.cell_source, "differs_from_program": replay.differences, "passed": replay.cell.passed, "failures": [f.to_dict() for f in replay.cell.failures]},
@@ -103,6 +107,68 @@ def junit_xml(report: dict) -> str:
             failure.text = "\n".join(f"{f['check']} in {f['motion']} at step {f['step']}" + (f" ({f['time']:.3f} s)" if "time" in f else "") + f": {f['detail']}" for f in failures)
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def read_report(path: Path, program: Program) -> dict:
+    """The report.json at ``path``, checked to be a report of ``program`` (its schema, its
+    ``program_hash``, a status per point); InputError naming the file and key otherwise."""
+    try:
+        report = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as error:
+        raise InputError(f"cannot read the report ({type(error).__name__}: {error})", source=str(path)) from None
+    points = report.get("points") if isinstance(report, dict) else None
+    if not (isinstance(report, dict) and report.get("schema") == SCHEMA and isinstance(points, list) and len(points) == len(program.points)):
+        raise InputError(f"not a {SCHEMA} report of this program's {len(program.points)} points", source=str(path))
+    if report.get("program_hash") != program_hash(program):
+        raise InputError("is the report of another program (or of this one before it changed): validate this program again", source=str(path), key="program_hash")
+    for i, point in enumerate(points):
+        if not (isinstance(point, dict) and point.get("status") in STATUSES and isinstance(point.get("failures"), list)):
+            raise InputError(f"expected a status ({', '.join(STATUSES)}) and failures", source=str(path), key=f"points[{i}]")
+    cell = report.get("cell")
+    if not (isinstance(cell, dict) and isinstance(cell.get("failures"), list) and isinstance(cell.get("differs_from_program"), list)):
+        raise InputError("expected the cell's task, differences and failures", source=str(path), key="cell")
+    summary = report.get("summary")
+    for key in ("cycle_time", "step_mm", "clearance_mm"):
+        value = summary.get(key) if isinstance(summary, dict) else None
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+            raise InputError(f"expected a finite number >= 0, got {value!r}", source=str(path), key=f"summary.{key}")
+    return report
+
+
+@dataclass(frozen=True)
+class Proof:
+    """What an export states of the proof of its program (:meth:`of`): the program's hash, the
+    points proven and those left out (not admissible), the proven cycle time [s]."""
+
+    program_hash: str
+    proven: int
+    left_out: int
+    cycle_time: float
+
+    @classmethod
+    def of(cls, program: Program, report: dict, source: str = "<report>") -> Proof:
+        """The proof of ``program`` in ``report`` (a report dict of it: :func:`report_dict`, or
+        :func:`read_report`'s); :class:`~vjsim.errors.Unproven` (exit 1) naming the failed points
+        where any failed or the cell cannot work, InputError where the report is another
+        program's or validated another cell than the program's own."""
+        if report.get("program_hash") != program_hash(program):
+            raise InputError("is the report of another program (or of this one before it changed): validate this program again", source=source, key="program_hash")
+        cell = report["cell"]
+        if cell["differs_from_program"]:
+            raise InputError(f"validated the program in another cell ({cell['task']}: {', '.join(cell['differs_from_program'])} differ): its own cell is unproven", source=source, key="cell")
+        failed = [p for p in report["points"] if p["status"] == FAILED]
+        if cell["failures"]:
+            raise Unproven(f"{source}: the cell cannot work ({cell['failures'][0]['check']}: {cell['failures'][0]['detail']}): nothing of it is proven, nothing is exported")
+        if failed:
+            named = ", ".join(f"({p['index'][0]}, {p['index'][1]}) {p['failures'][0]['check']} in {p['failures'][0]['motion']}" for p in failed[:3])
+            raise Unproven(f"{source}: {len(failed)} points failed their proof ({named}{', ...' if len(failed) > 3 else ''}): nothing is exported; --only-passed proves and exports the others")
+        statuses = [p["status"] for p in report["points"]]
+        return cls(report["program_hash"], statuses.count(PASSED), statuses.count(NOT_ADMISSIBLE), float(report["summary"]["cycle_time"]))
+
+    def lines(self) -> list[str]:
+        """The proof as header lines (plain ASCII)."""
+        return [f"program sha256 {self.program_hash}",
+                f"proof PASSED by vjsim validate: {self.proven} points proven, {self.left_out} left out; proven cycle time {self.cycle_time:.3f} s"]  # fmt: skip
 
 
 def point_statuses(report: dict) -> list[str]:

@@ -3,7 +3,10 @@
 The motion sequence (:mod:`.sequence`) is computed once, from the cycle the replay validated:
 the same motions, drop-off joint values and timing, so no exporter derives any of them again.
 Every exporter turns it into files that are written as one set (all or nothing), after the
-program has been checked to be commandable (joint values inside the limits, poses = fk(q)).
+program has been checked to be commandable (joint values inside the limits, poses = fk(q)), and
+only under its proof (:class:`vjsim.report.Proof`: a report of this very program in which every
+point passed), which every file's header states: the program's hash, the verdict and the proven
+cycle time.
 
 =======  ==============================================  =====================================
 format   files                                           for
@@ -19,12 +22,13 @@ csv      ``NAME.csv``                                    the validated trajector
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..errors import InputError
 from ..files import write_set
-from ..program import Program, check_commandable
+from ..program import Program, check_commandable, program_hash
+from ..report import Proof
 from ..robots import Robot
 from . import krl, rapid, tp, trajectory
 from .sequence import MotionSequence, build_sequence
@@ -58,17 +62,27 @@ def default_format(robot: Robot) -> str:
     return VENDOR_FORMATS.get(robot.vendor, "csv")
 
 
-def export_program(program: Program, robot: Robot, folder: Path, format: str, options: ExportOptions, source: str = "<program>",
-                   sequence: MotionSequence | None = None) -> list[Path]:  # fmt: skip
-    """Write ``program`` (for its ``robot``) in ``format`` into ``folder`` as one set; returns the
-    paths. InputError for an unknown format or a program a controller must not be given
-    (naming ``source`` and the key). ``sequence``: the program's motion sequence
-    (:func:`~.sequence.build_sequence`), where the caller has planned it already (default: planned here)."""
+def check_format(robot: Robot, format: str, source: str = "<program>") -> None:
+    """Refuse an unknown format, or a maker's format for another maker's arm (InputError naming
+    ``source`` and ``format``); the generic arms take any."""
     if format not in FORMATS:
         raise InputError(f"unknown format {format!r}; available: {', '.join(FORMATS)}", key="format")
     maker = next((v for v, f in VENDOR_FORMATS.items() if f == format), None)
     if maker is not None and robot.vendor in VENDOR_FORMATS and robot.vendor != maker:  # generic arms have no controller of their own: any format
         raise InputError(f"{format} is the language of {maker.upper()} controllers; {robot.name} is {robot.vendor.upper()}'s: use --format {VENDOR_FORMATS[robot.vendor]}",
                          source=source, key="format")  # fmt: skip
+
+
+def export_program(program: Program, robot: Robot, folder: Path, format: str, options: ExportOptions, proof: Proof, source: str = "<program>",
+                   sequence: MotionSequence | None = None) -> list[Path]:  # fmt: skip
+    """Write ``program`` (for its ``robot``) in ``format`` into ``folder`` as one set, under its
+    ``proof`` (:meth:`vjsim.report.Proof.of`: only a proven program is exported, and every file's
+    header states the proof); returns the paths. InputError for an unknown format, a proof of
+    another program or a program a controller must not be given (naming ``source`` and the key).
+    ``sequence``: the program's motion sequence (:func:`~.sequence.build_sequence`), where the
+    caller has planned it already (default: planned here)."""
+    check_format(robot, format, source)
+    if proof.program_hash != program_hash(program):
+        raise InputError("the proof given is of another program: export only the program that was validated", source=source, key="program_hash")
     check_commandable(program, robot, source)
-    return write_set(FORMATS[format](sequence or build_sequence(program, robot), folder, options))
+    return write_set(FORMATS[format](replace(sequence or build_sequence(program, robot), proof=proof), folder, options))

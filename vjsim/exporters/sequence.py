@@ -19,6 +19,7 @@ from ..errors import InputError
 from ..geometry import inverse
 from ..lift import LiftGeometry
 from ..program import Program, ProgramPoint
+from ..report import Proof
 from ..robots import Robot
 from ..scene import build_cell
 from ..task import Task
@@ -55,13 +56,15 @@ class PointMoves:
 @dataclass(frozen=True)
 class MotionSequence:
     """What every exporter writes: the program, its robot and task, the admissible points' cycles
-    in order (``moves``), the points left out (flat index, reason), and the retreat home."""
+    in order (``moves``), the points left out (flat index, reason), the retreat home, and the
+    proof it is exported under (:class:`vjsim.report.Proof`; None for a film)."""
 
     program: Program
     robot: Robot
     moves: list[PointMoves]
     left_out: list[tuple[int, str]]
     retreat: Trajectory | None
+    proof: Proof | None = None
 
     @property
     def task(self) -> Task:
@@ -91,13 +94,15 @@ def check_unambiguous(robot: Robot, q: np.ndarray, code: Callable[[np.ndarray], 
             raise InputError(f"{where}: the configuration data {mine} also select the joint values ({deg}) deg inside the limits", key=key)
 
 
-def build_sequence(program: Program, robot: Robot, progress: bool = True) -> MotionSequence:
+def build_sequence(program: Program, robot: Robot, progress: bool = True, reasons: dict[int, str] | None = None) -> MotionSequence:
     """Plan the validated cycle of every admissible point of ``program`` once (~1.6 ms a point:
-    ``progress`` shows a bar on a terminal)."""
+    ``progress`` shows a bar on a terminal); ``reasons``: why points are left out, by flat index,
+    where it is not the optimiser's (their proof failed)."""
     task = program.task
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), PLAN_STEP, build_cell(task, robot, visuals=False, pool=1).reach)
     admissible = [i for i, point in enumerate(program.points) if point.admissible]
-    left_out = [(i, point.reason(program.task.motion.wrist_singularity)) for i, point in enumerate(program.points) if not point.admissible]
+    reasons = reasons or {}
+    left_out = [(i, reasons.get(i) or point.reason(program.task.motion.wrist_singularity)) for i, point in enumerate(program.points) if not point.admissible]
     cycles = tqdm(planner.cycles(admissible, program.points, robot.home.copy()), total=len(admissible), desc="plan", unit="point",
                   disable=None if progress else True, leave=False, file=sys.stderr)  # a bar on a terminal only  # fmt: skip
     moves = [PointMoves(i, program.points[i], cycle) for i, cycle in zip(admissible, cycles)]

@@ -6,13 +6,14 @@ the motion, the time since the start of the unload [s], the joint values [rad], 
 position [m] and orientation (unit quaternion w, x, y, z) in the robot base frame — or in the
 box frame with ``base = "box"`` — the fingers' opening beyond the closed position [m] and
 whether the tube is held. The neutral format for a ROS ``JointTrajectory``, a PLC or a plot.
+The lines before the column names start with ``#``: the header every export states (the
+program's hash, its proof).
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import re
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -24,12 +25,15 @@ from scipy.spatial.transform import Rotation
 from ..cycle import Trajectory
 from ..geometry import inverse
 from .sequence import MotionSequence
+from .text import header, identifier
 
 if TYPE_CHECKING:
     from . import ExportOptions
 
 PERIOD = 0.004  # [s] a KUKA controller's interpolation cycle
 COLUMNS = ["k", "l", "motion", "t_s", *(f"q{j}_rad" for j in range(1, 7)), "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "opening_m", "holding"]
+
+MAX_NAME = 64  # the file's name: the program's name as the controllers spell it (letters, digits, underscores), one rule for every format
 
 
 def _timed(motion: Trajectory) -> Trajectory:
@@ -38,15 +42,11 @@ def _timed(motion: Trajectory) -> Trajectory:
     return replace(motion.resample(s), start=motion.start)
 
 
-def file_name(name: str) -> str:
-    """A portable file name from any text: letters, digits, dots, dashes and underscores."""
-    return re.sub(r"[^A-Za-z0-9._-]", "_", name.strip()).strip("._") or "vjsim"
-
-
 def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dict[Path, Callable[[Path], None]]:
     """``NAME.csv`` of the motion sequence, as a writer for one set."""
     T_ref = inverse(sequence.task.T_base_box) if options.base == "box" else np.eye(4)
     out = io.StringIO()
+    out.writelines(f"# {line}\n" for line in header(sequence))  # (pandas: comment="#"; numpy: the default)
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(COLUMNS)
     clock = 0.0  # [s] when the current point's cycle starts
@@ -64,4 +64,4 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
             first = 1
         clock += sum(m.duration for m in motions)
     text = out.getvalue()
-    return {folder / f"{file_name(options.name)}.csv": lambda path: path.write_text(text, encoding="utf-8")}
+    return {folder / f"{identifier(options.name, MAX_NAME)}.csv": lambda path: path.write_text(text, encoding="utf-8")}
