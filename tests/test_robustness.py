@@ -375,3 +375,36 @@ def test_a_report_of_another_program_is_refused_by_its_readers(tmp_path, program
     with pytest.raises(InputError, match=r"report.json: program_hash: is the report of another program"):
         load_statuses(program, load_robot(program.robot), other)
     assert load_statuses(program, load_robot(program.robot), program_file.parent / "report.json")[1] is None
+
+
+def test_no_output_overwrites_an_input(tmp_path, capsys, program_file):
+    """Every command's outputs are held against its inputs, after symlinks and hard links: where
+    one would replace an input, exit 2 names both in one line and every file is as it was — the
+    placed task onto the task (the likeliest case: the task kept beside its outputs, or linked
+    there), validate's report onto its --task, a task called program.json optimised into its own
+    folder, an export onto its --report."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "task.toml").write_text(GOOD + "[box.search]\nx = [-10.0, 10.0]\n")
+    (tmp_path / "linked.toml").symlink_to(out / "task.toml")
+    (out / "program.json").write_text(GOOD)  # a task file that happens to be called program.json
+    program = tmp_path / "p" / "program.json"
+    program.parent.mkdir()
+    program.write_bytes(program_file.read_bytes())
+    report = tmp_path / "p" / "report.csv"  # its report, under a name an export can write
+    report.write_bytes((program_file.parent / "report.json").read_bytes())
+    cases = [
+        (["place", out / "task.toml", "--out", out], out / "task.toml", "TASK"),
+        (["place", tmp_path / "linked.toml", "--out", out], out / "task.toml", "TASK"),
+        (["validate", program, "--task", out / "task.toml", "--report", out / "task.toml"], out / "task.toml", "--task"),
+        (["optimize", out / "program.json", "--out", out], out / "program.json", "TASK"),
+        (["export", program, "--report", report, "--format", "csv", "--name", "report", "--out", report.parent], report, "--report"),
+    ]
+    before = {p: p.read_bytes() for p in (out / "task.toml", out / "program.json", program, report)}
+    for argv, target, name in cases:
+        code, err = _run(capsys, *argv)
+        line = _one_line(err)
+        assert code == 2 and f"{target}: is the command's input {name}" in line, (argv, line)
+        assert {p: p.read_bytes() for p in before} == before, argv
+    assert sorted(p.name for p in out.iterdir()) == ["program.json", "task.toml"]
+

@@ -101,12 +101,13 @@ def _print_validate(outcome, seconds: float) -> None:
 
 
 def _cmd_optimize(args: argparse.Namespace) -> int:
-    from .files import prepare_output_dir
+    from .files import prepare_output_dir, refuse_inputs
     from .pipeline import run_optimize
     from .robots import load_robot
     from .task import load_task
 
     task = load_task(args.task)
+    refuse_inputs([Path(args.out) / "program.json"])  # before any work
     out_dir = prepare_output_dir(args.out, "--out")
     outcome = run_optimize(task, load_robot(task.robot), out_dir, plots=not args.no_plots)
     _print_optimize(outcome)
@@ -149,13 +150,14 @@ def _place(task, robot, out_dir: Path, plots: bool, workers: int | None = None):
 
 
 def _cmd_place(args: argparse.Namespace) -> int:
-    from .files import prepare_output_dir
+    from .files import prepare_output_dir, refuse_inputs
     from .robots import load_robot
     from .task import load_task
 
     workers = _workers(args)
     task = load_task(args.task)
     _require_search(task)  # before the output folder exists
+    refuse_inputs([Path(args.out) / name for name in ("task.toml", "program.json", "placement.json")])  # before any work
     robot = load_robot(task.robot)
     out_dir = prepare_output_dir(args.out, "--out")
     result = _place(task, robot, out_dir, not args.no_plots, workers)
@@ -386,7 +388,7 @@ def _export_proven(program, robot, report: dict, report_path: Path, out_dir: Pat
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .files import prepare_output_dir
+    from .files import prepare_output_dir, refuse_inputs
     from .task import load_task
 
     step = _step(args)
@@ -400,6 +402,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     robot = load_robot(task.robot)
     options = _render_options(args, task.n_points) if backend is not None else None  # checked before any work
+    refuse_inputs([Path(args.out) / name for name in ("program.json", "report.json", "junit.xml", "placement/task.toml", "placement/program.json")])
     out_dir = prepare_output_dir(args.out, "--out")
     placed = None
     if task.box_search is not None:  # the placement stage first: the rest runs on the placed box, as optimised there
@@ -563,14 +566,14 @@ def build_parser() -> argparse.ArgumentParser:
     robots.add_argument("--samples", type=int, default=1000, help="random poses per robot (default 1000)")
     robots.add_argument("--write-mjcf", metavar="DIR", help="write the robots' MuJoCo models: the mesh model with its meshes beside it where the robot has one")
     robots.add_argument("--primitives", action="store_true", help="with --write-mjcf: the primitive models, as shipped in mjcf/")
-    robots.set_defaults(run=_cmd_robots)
+    robots.set_defaults(run=_cmd_robots, inputs={})
 
     optimize = sub.add_parser("optimize", help="choose alpha0/alpha1 per grid point; write program.json and plots")
     optimize.add_argument("task", help="task file (TOML)")
     optimize.add_argument("--out", required=True, help="output folder")
     optimize.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     optimize.add_argument("--strict", action="store_true", help="exit 1 unless every point is admissible")
-    optimize.set_defaults(run=_cmd_optimize)
+    optimize.set_defaults(run=_cmd_optimize, inputs={"task": "TASK"})
 
     validate = sub.add_parser("validate", help="replay a program in MuJoCo and check every step; write report.json and junit.xml")
     validate.add_argument("program", help="program.json")
@@ -581,7 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("--workers", type=int, metavar="N", help="processes sharing the replay (default: one per core, for 100+ points each)")
     validate.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's scene.clearance, 1)")
     validate.add_argument("--no-plots", action="store_true", help="skip cycle_time.png (written next to the report)")
-    validate.set_defaults(run=_cmd_validate)
+    validate.set_defaults(run=_cmd_validate, inputs={"program": "PROGRAM", "task": "--task"})
 
     export = sub.add_parser("export", help="export a program for the controller (KUKA KRL, ABB RAPID, FANUC TP) or as its validated trajectory (CSV)")
     export.add_argument("program", help="program.json")
@@ -593,7 +596,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out-grip", type=int, default=1, help="gripper output N: KRL $OUT[N], RAPID signal DO<N>, TP DO[N] (default 1)")
     export.add_argument("--report", metavar="F", help="the validation report of this program (default: report.json beside it); a program whose proof failed is not exported")
     export.add_argument("--only-passed", action="store_true", help="leave the failed points out, prove the rest again (the cycle changes without them) and export it if it passes")
-    export.set_defaults(run=_cmd_export)
+    export.set_defaults(run=_cmd_export, inputs={"program": "PROGRAM", "report": "--report"})
 
     render = sub.add_parser("render", help="render the unload off-screen to mp4 or gif (EGL or OSMesa)")
     render.add_argument("program", help="program.json")
@@ -602,7 +605,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--report", help="report.json with the results that colour the tubes (default: next to the program; else the program is replayed)")
     render.add_argument("--stills", metavar="DIR", help="also write first_frame.png and overview.png")
     _add_video_options(render)
-    render.set_defaults(run=_cmd_render)
+    render.set_defaults(run=_cmd_render, inputs={"program": "PROGRAM", "task": "--task", "report": "--report"})
 
     place = sub.add_parser("place", help="search the box frame in the task's [box.search] region; write the placed task, its program and placement.json")
     place.add_argument("task", help="task file (TOML) with a [box.search] table")
@@ -610,7 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     place.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     place.add_argument("--strict", action="store_true", help="exit 1 unless every grid point is admissible in the placement found")
     place.add_argument("--workers", type=int, metavar="N", help="processes sharing the search (default: one per core)")
-    place.set_defaults(run=_cmd_place)
+    place.set_defaults(run=_cmd_place, inputs={"task": "TASK"})
 
     study = sub.add_parser("study", help="optimise (and validate) every variant of a task on a Dask cluster; write results.csv and plots")
     study.add_argument("study", help="study file (TOML): base task, sample, [vary]")
@@ -621,14 +624,14 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     study.add_argument("--dry-run", action="store_true", help="list the variants and the estimated time; run nothing")
     study.add_argument("--quiet", action="store_true", help="no progress bar")
-    study.set_defaults(run=_cmd_study)
+    study.set_defaults(run=_cmd_study, inputs={"study": "STUDY"})
 
     demo = sub.add_parser("demo", help="the paper's setup through every stage: place, optimise, validate, render, export")
     demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     demo.add_argument("--no-video", action="store_true", help="skip the videos")
     demo.add_argument("--gl", choices=["auto", "egl", "osmesa"], default="auto", help="OpenGL backend (MUJOCO_GL)")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
-    demo.set_defaults(run=_cmd_demo)
+    demo.set_defaults(run=_cmd_demo, inputs={})
 
     run = sub.add_parser("run", help="place (where the task has [box.search]), optimise, validate and render a task into one folder")
     run.add_argument("task", help="task file (TOML)")
@@ -639,7 +642,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--workers", type=int, metavar="N", help="processes sharing the placement and the replay (default: one per core; the replay's for 100+ points each)")
     run.add_argument("--clearance", type=float, metavar="MM", help="smallest distance between bodies that must not touch, mm (default: the task's)")
     _add_video_options(run)
-    run.set_defaults(run=_cmd_run)
+    run.set_defaults(run=_cmd_run, inputs={"task": "TASK"})
     return parser
 
 
@@ -673,7 +676,10 @@ def main(argv: list[str] | None = None) -> int:
         no_opengl()
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        code = args.run(args)
+        from .files import inputs_kept
+
+        with inputs_kept({name: getattr(args, attr, None) for attr, name in args.inputs.items()}):
+            code = args.run(args)
         sys.stdout.flush()  # a full or closed stdout fails here, inside the handlers below
         return code
     except VjsimError as error:

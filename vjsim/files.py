@@ -20,6 +20,39 @@ from .errors import InputError
 
 _TAG = "vjsim-"
 _STALE = re.compile(r"^\..+\.vjsim-(\d+)-")
+_INPUTS: dict[tuple[int, int] | Path, str] = {}  # the running command's inputs (their file identity, else resolved path): how it names each
+
+
+@contextlib.contextmanager
+def inputs_kept(inputs: dict[str, str | Path | None]) -> Iterator[None]:
+    """While the block runs, no output is written over any of ``inputs`` (how the command names
+    each → its path; None: not given): every target of :func:`file_set` and :func:`atomic_path`
+    is compared with them after symlinks, hard links included, before anything is written."""
+    given = {_identity(Path(path)): name for name, path in inputs.items() if path is not None}
+    _INPUTS.update(given)
+    try:
+        yield
+    finally:
+        for key in given:
+            _INPUTS.pop(key, None)
+
+
+def _identity(path: Path) -> tuple[int, int] | Path:
+    """A file's (device, inode) where it exists (a hard link or symlink to it is the same), else its resolved path."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return path.resolve()
+    return stat.st_dev, stat.st_ino
+
+
+def refuse_inputs(targets: Iterable[Path]) -> None:
+    """InputError naming the target and the input where a target is one of the command's inputs
+    (:func:`inputs_kept`): what :func:`file_set` checks as it writes, and a command before any work."""
+    for target in targets:
+        name = _INPUTS.get(_identity(Path(target))) or _INPUTS.get(Path(target).resolve())
+        if name is not None:
+            raise InputError(f"is the command's input {name}: an output never overwrites an input (choose another output)", source=str(target))
 
 
 def _umask() -> int:
@@ -34,6 +67,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
     The temporary name keeps the suffix, so writers that infer the format from it still work.
     """
+    refuse_inputs([Path(path)])
     with _temporary(Path(path)) as tmp:
         yield tmp
         os.replace(tmp, path)
@@ -53,7 +87,9 @@ def file_set(targets: Iterable[Path]) -> Iterator[dict[Path, Path]]:
     """Yield a temporary path beside each of ``targets`` (target → temporary), for the caller to
     fill in any order, in any process; only when the block succeeded are they renamed to their
     targets (in order). On any error or interrupt no target is touched and every temporary file
-    is removed."""
+    is removed. A target that is an input of the running command (:func:`inputs_kept`) is refused first."""
+    targets = list(targets)
+    refuse_inputs(targets)
     with contextlib.ExitStack() as stack:
         temporary = {target: stack.enter_context(_temporary(Path(target))) for target in targets}
         yield temporary
