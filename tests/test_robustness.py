@@ -408,3 +408,36 @@ def test_no_output_overwrites_an_input(tmp_path, capsys, program_file):
         assert {p: p.read_bytes() for p in before} == before, argv
     assert sorted(p.name for p in out.iterdir()) == ["program.json", "task.toml"]
 
+
+@pytest.mark.parametrize("command", ["validate", "place"])
+def test_workers_die_with_a_killed_parent(tmp_path, command):
+    """SIGKILL of `validate --workers 2` or `place --workers 2` (no handler of the parent runs):
+    the kernel stops both worker processes (their parent-death signal), none lives on."""
+    import subprocess
+    import sys
+
+    import psutil
+
+    from vjsim.task import builtin_task_path
+
+    task = builtin_task_path("kr6_box")
+    if command == "validate":
+        assert main(["optimize", str(task), "--out", str(tmp_path), "--no-plots"]) == 0
+        argv = ["validate", str(tmp_path / "program.json"), "--workers", "2", "--no-plots"]
+    else:  # (the shipped task has a [box.search])
+        argv = ["place", str(task), "--out", str(tmp_path / "placed"), "--workers", "2", "--no-plots"]
+    parent = subprocess.Popen([sys.executable, "-m", "vjsim", *argv], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "MUJOCO_GL": "disable"})
+    try:
+        deadline = time.monotonic() + 60
+        workers = []
+        while len(workers) < 2 and time.monotonic() < deadline and parent.poll() is None:
+            time.sleep(0.05)
+            workers = [c for c in psutil.Process(parent.pid).children() if "resource_tracker" not in " ".join(c.cmdline())]
+        assert len(workers) >= 2, "the workers did not start"
+        parent.kill()
+        parent.wait()
+        gone, alive = psutil.wait_procs(workers, timeout=15)
+        alive = [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+        assert not alive, [p.pid for p in alive]
+    finally:
+        parent.kill()

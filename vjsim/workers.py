@@ -14,12 +14,14 @@ Each worker runs numpy's BLAS on one thread: the workers already share the cores
 threads of their own, spinning while they wait, took the KR 6 replay on 2 processes from 5.5 s to 9.8 s.
 Signals are the caller's to handle: a worker ignores SIGINT (a terminal's Ctrl-C reaches the whole
 process group) and dies at SIGTERM, which the caller sends (an initialiser may stop more gently:
-the films' close their encoder first).
+the films' close their encoder first), and which the kernel sends where the caller dies without
+sending it (SIGKILL: Linux's parent-death signal), so that no worker outlives its caller.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing
 import os
 import signal
@@ -36,7 +38,7 @@ def in_processes(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, i
                  done: Callable[[Any], None] | None = None) -> list[Any]:  # fmt: skip
     """``[fn(item) for item in items]`` on ``workers`` processes, each started with
     ``initializer(*initargs)``; ``done(item)`` is called as each result arrives, in order (a progress bar)."""
-    pool = ProcessPoolExecutor(workers, mp_context=_context(), initializer=_start, initargs=(initializer, initargs))
+    pool = ProcessPoolExecutor(workers, mp_context=_context(), initializer=_start, initargs=(initializer, initargs, os.getpid()))
     try:
         futures = [pool.submit(fn, item) for item in items]  # (not pool.map: its generator, interrupted, cancels the futures that the executor then fails to fail, with a traceback)
         results = []
@@ -103,10 +105,28 @@ def processes(workers: int | None, items: int, least: int = 1) -> int:
     return max(1, min(workers or default_workers(), items // max(least, 1)))
 
 
-def _start(initializer: Callable[..., None] | None, initargs: tuple) -> None:
-    """A worker's start: the caller's signals, native thread pools (BLAS) on one thread, then ``initializer(*initargs)``."""
+def _start(initializer: Callable[..., None] | None, initargs: tuple, parent: int) -> None:
+    """A worker's start: the caller's signals, death with the caller (:func:`_die_with`), native
+    thread pools (BLAS) on one thread, then ``initializer(*initargs)``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with(parent)
     threadpool_limits(1)
     if initializer is not None:
         initializer(*initargs)
+
+
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal the kernel sends this process when the thread that forked it ends
+
+
+def _die_with(parent: int) -> None:
+    """A SIGTERM from the kernel when the caller ``parent`` (a process id) dies, however it dies
+    (SIGKILL included, where no handler of the caller's runs): Linux's ``PR_SET_PDEATHSIG``; and
+    an exit now if it is gone already (it died before the call). Elsewhere, nothing."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux
+        return
+    if os.getppid() != parent:
+        os._exit(1)
