@@ -81,6 +81,10 @@ def test_schema_1_files_are_still_read(tmp_path, small_program):
     path.write_text(json.dumps(data))
     with pytest.raises(InputError, match=r"points\[4\]\.q"):
         read_program(path)
+    data["points"][4]["q"] = [[str(v) for v in row] for row in small_program.points[4].q.tolist()]  # numbers written as strings
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match=r"points\[4\]\.q: expected numbers .*not strings or booleans"):
+        read_program(path)
 
 
 def test_missing_file_and_directory(tmp_path):

@@ -140,3 +140,30 @@ def test_a_cell_that_cannot_work_is_never_the_best(tmp_path):
         assert row["variant"] == 0 or json.loads(row["failures"])["cell_overlap"] == 1
     assert rows[1]["admissible"] >= rows[0]["admissible"]
     assert best_variant(rows[:2])["variant"] == 0 and best_variant(rows[2:])["variant"] == 0
+
+
+def test_a_resume_recomputes_the_variants_whose_files_are_gone_or_damaged(tmp_path, client, capsys):
+    """A variant counts as done only with its result.json whole and its files there: one whose
+    program.json was deleted and one whose result.json is a list are computed again (to the same
+    rows), the rest reused; a result.json that is a folder is one line naming it. --workers beyond
+    4 per core is refused with the reason."""
+    from vjsim.errors import InputError
+
+    study = load_study(_files(tmp_path, STUDY.replace('"lift.height" = [60.0, 100.0]', '"lift.height" = [60.0]')))
+    out = tmp_path / "out"
+    first = run_study(study, out, client, progress=False)
+    folders = [variant_folder(out, i, 4) for i in range(3)]
+    (folders[0] / "program.json").unlink()
+    (folders[1] / "result.json").write_text("[1, 2]")
+    again = run_study(study, out, client, progress=False)
+    assert (again.computed, again.reused) == (2, 2)
+    assert [{k: v for k, v in r.items() if k not in ("seconds", "worker")} for r in again.rows] == [{k: v for k, v in r.items() if k not in ("seconds", "worker")} for r in first.rows]
+    assert (folders[0] / "program.json").is_file()
+    (folders[2] / "result.json").unlink()
+    (folders[2] / "result.json").mkdir()
+    with pytest.raises(InputError, match=r"0002/result.json: is a folder where a variant's result belongs"):
+        run_study(study, out, client, progress=False)
+    capsys.readouterr()
+    assert main(["study", str(tmp_path / "study.toml"), "--out", str(tmp_path / "many"), "--workers", "1000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--workers" in err[0] and "per core" in err[0] and not (tmp_path / "many").exists()

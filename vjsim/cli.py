@@ -22,6 +22,7 @@ from .cameras import CAMERAS
 from .errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_ENVIRONMENT, EXIT_OK, EnvironmentUnsupported, InputError, VjsimError
 
 ROUND_TRIP_TOLERANCE = 1e-9  # m and rad
+LOCAL_WORKERS_PER_CORE = 4  # the most Dask worker processes of a local cluster per core (study --workers)
 DRAWS_NOTHING = ("robots", "optimize", "validate", "export", "place", "study")  # commands that never need OpenGL
 DEMO_TUBES = 8  # tubes of one row the demo films in real time (at ~1.7 s a tube, a whole row of 25 took 840 frames)
 
@@ -173,8 +174,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from .workers import default_workers
 
     study = load_study(args.study)
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"expected a number of workers >= 1, got {args.workers}", key="--workers")
+    most = LOCAL_WORKERS_PER_CORE * default_workers()
+    if args.workers is not None and not 1 <= args.workers <= most:
+        raise InputError(f"expected 1..{most} local workers ({LOCAL_WORKERS_PER_CORE} per core: more only share the same cores, each a process of ~300 MB), got {args.workers}", key="--workers")
     workers = args.workers or default_workers()
     if args.dry_run:
         for line in dry_run(study, args.validate, workers):

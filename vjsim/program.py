@@ -202,6 +202,8 @@ def check_commandable(program: Program, robot: Robot, source: str) -> None:
 
 def _array(value: Any, shape: tuple[int, ...], source: str, key: str, encoded: bool = False) -> np.ndarray:
     """A validated array: numbers (nested lists) or, ``encoded``, an :func:`encode_array` object."""
+    if not encoded and not _all_numbers(value, len(shape)):
+        raise InputError(f"expected numbers of shape {list(shape)} (JSON numbers, not strings or booleans)", source=source, key=key)
     try:
         array = decode_array(value) if encoded else np.asarray(value, dtype=float)
     except ValueError as error:
@@ -214,6 +216,13 @@ def _array(value: Any, shape: tuple[int, ...], source: str, key: str, encoded: b
     if not np.all(np.isfinite(array)):
         raise InputError("non-finite number (NaN or inf)", source=source, key=key)
     return array
+
+
+def _all_numbers(value: Any, depth: int) -> bool:
+    """Whether ``value`` is nested lists ``depth`` deep of JSON numbers (ints or floats, no booleans or strings)."""
+    if depth == 0:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    return isinstance(value, list) and all(_all_numbers(v, depth - 1) for v in value)
 
 
 def _scalar(value: Any, source: str, key: str) -> float:

@@ -263,10 +263,13 @@ def _writer(text: str) -> Callable[[Path], None]:
 
 
 def _done(folder: Path, base: dict, overrides: dict, validate: bool) -> dict | None:
-    """The row of a variant already computed with this hash, or None."""
+    """The row of a variant already computed with this hash whose files are all there, or None."""
+    path = folder / "result.json"
+    if path.is_dir():
+        raise InputError("is a folder where a variant's result belongs: remove it, and the variant is computed again", source=str(path))
     try:
-        stored = json.loads((folder / "result.json").read_text(encoding="utf-8"))
-    except (FileNotFoundError, json.JSONDecodeError):
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):  # absent, unreadable, not UTF-8, not JSON: computed again
         return None
     raw = with_overrides(base, overrides)
     try:
@@ -274,7 +277,11 @@ def _done(folder: Path, base: dict, overrides: dict, validate: bool) -> dict | N
         expected = variant_hash(task.to_dict(), raw, validate)
     except InputError:
         expected = variant_hash(None, raw, validate)
-    return stored["row"] if stored.get("hash") == expected else None
+    if not isinstance(stored, dict) or stored.get("hash") != expected or not isinstance(stored.get("row"), dict):
+        return None
+    row = stored["row"]
+    files = ["task.toml"] + (["program.json"] + (["report.json"] if validate else []) if row.get("status") == "ok" else [])
+    return row if all((folder / name).is_file() for name in files) else None  # (a variant whose files are gone is computed again)
 
 
 @dataclass
