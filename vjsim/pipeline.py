@@ -13,13 +13,14 @@ import numpy as np
 from .cycletime import fastest_lifts
 from .errors import EnvironmentUnsupported, InputError
 from .files import write_set
+from .geometry import wrap_angle
 from .lift import LiftGeometry
 from .optimize import GridSolution, OptimizerOptions, optimize_grid, taught_program
 from .program import FINGER_CAP, Program, ProgramPoint, program_json
 from .replay import Replay, replay_program
 from .report import junit_xml, point_statuses, read_report, report_dict, write_report
 from .robots import Robot
-from .task import Task
+from .task import TAUGHT, Task
 
 PLOT_FILES = ("workspace_map.png", "reachability_before.png", "reachability_after.png", "orientation_field.png")
 CYCLE_PLOT = "cycle_time.png"  # written with the validation
@@ -94,7 +95,10 @@ def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, be
 
 
 def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = None) -> OptimizeOutcome:
-    """Optimise a task for its ``robot`` (resolved by the caller) in memory (nothing written)."""
+    """Optimise a task for its ``robot`` (resolved by the caller) in memory (nothing written); a
+    task that names no configuration in the one a programmer would teach (:func:`taught`)."""
+    if task.config == TAUGHT:
+        return taught(task, robot, options)
     check_memory(task)
     geometry = LiftGeometry.from_task(task)
     start = time.perf_counter()
@@ -106,13 +110,30 @@ def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = N
     return OptimizeOutcome(build_program(task, geometry, solution, before), before, seconds)
 
 
+def taught(task: Task, robot: Robot, options: OptimizerOptions | None = None) -> OptimizeOutcome:
+    """The optimisation of ``task`` in the configuration a programmer would teach for its box: slot
+    0's arm (in front of axis 1, elbow branch i) with the wrist unturned as the controller shows it
+    — of slot 0 and slot 4 (the same arm, the wrist turned over: θ4 + π, −θ5, θ6 − π) the one whose
+    optimised lifts keep |A4| under 90° at more points (then: more admissible points; then slot 0).
+    On the IRB 2400 over the shipped boxes slot 0 puts A4 at ±180° at every point, where A4's limit
+    caps the margin at 20° and the wrist spins 180° twice a cycle; on the KUKAs slot 0 is kept."""
+    outcomes = [optimize_task(replace(task, config=slot), robot, options) for slot in (0, 4)]
+    return min(outcomes, key=lambda o: (turned_wrists(o.program), -o.program.admissible, o.program.task.config))
+
+
+def turned_wrists(program: Program) -> int:
+    """The admissible points of ``program`` whose lift turns A4 to 90° or more from 0 (within its turns)."""
+    return sum(bool(np.any(np.abs(wrap_angle(p.q[:, 3])) >= np.pi / 2)) for p in program.points if p.admissible)
+
+
 def run_optimize(task: Task, robot: Robot, out_dir: Path, plots: bool = True, outcome: OptimizeOutcome | None = None) -> OptimizeOutcome:
     """Optimise and write ``out_dir/program.json`` and, unless ``plots`` is False, the four PNGs.
     ``outcome``: this task's optimisation where the caller has it already (the placement's of the
     placed box, :func:`vjsim.placement.place_box`), else it is optimised here."""
     outcome = optimize_task(task, robot) if outcome is None else replace(outcome, files=list(outcome.files))
-    if outcome.program.task != task:
+    if outcome.program.task != (replace(task, config=outcome.program.task.config) if task.config == TAUGHT else task):
         raise ValueError("the outcome given is not this task's optimisation")
+    task = outcome.program.task
     program = outcome.program
     text = program_json(program)
     writers = {out_dir / "program.json": lambda path: path.write_text(text, encoding="utf-8")}

@@ -59,7 +59,7 @@ from .pipeline import OptimizeOutcome, optimize_task
 from .program import Program, program_json
 from .robots import Robot
 from .scene import build_cell
-from .task import DEG, MM, Task
+from .task import DEG, MM, TAUGHT, Task
 from .workers import in_processes, processes
 
 SCREEN_STEP = np.radians(20.0)  # constant-α spacing of the screen
@@ -485,6 +485,8 @@ def place_box(task: Task, robot: Robot, workers: int | None = None) -> Placement
     """Search the placement region of ``task`` (its ``[box.search]``) for the best box frame, on
     ``workers`` processes (default: one per core; the outcome is the same for any number)."""
     start = time.perf_counter()
+    if task.config == TAUGHT:  # the taught configuration over the box where the task starts, C0
+        task = replace(task, config=optimize_task(task, robot).program.task.config)
     search = task.box_search
     objective = search.objective
     evaluator = Evaluator(task, robot, objective, workers)

@@ -128,11 +128,16 @@ JERK_TIME = 0.05  # [s] a LIN motion's acceleration builds up in this time (its 
 OBJECTIVES = ("margin", "cycle_time")
 
 
+TAUGHT = -1  # Task.config where the task file names none: resolved to slot 0 or 4 by vjsim.lift.taught_config
+
+
 @dataclass(frozen=True)
 class Task:
     """A validated task in SI units.
 
-    ``config`` is 0..7, or None for "auto" (best configuration per grid point).
+    ``config`` is 0..7, None for "auto" (best configuration per grid point), or :data:`TAUGHT`
+    where the file names none (the configuration a programmer would teach for the box, resolved
+    against the robot before any use: :func:`vjsim.lift.with_config`).
     ``T_flange_tcp``, ``T_base_box`` ``(4, 4)`` poses [m]; ``count`` (B_x, B_y); ``pitch``
     (D_x, D_y) [m]; ``lift_height`` Δz [m]; ``lift_steps`` N; ``lift_alpha`` taught α [rad];
     ``objective`` what the optimiser maximises among admissible lifts (:data:`OBJECTIVES`: the
@@ -188,7 +193,7 @@ class Task:
         return {
             "name": self.name,
             "robot": self.robot,
-            "config": "auto" if self.config is None else self.config,
+            "config": "auto" if self.config is None else "taught" if self.config == TAUGHT else self.config,
             "objective": self.objective,
             "min_margin": self.min_margin,
             "tool": {"xyz": list(self.tool_xyz), "abc": list(self.tool_abc)},
@@ -310,12 +315,14 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     robot = data.pop("robot")
     if not isinstance(robot, str) or robot not in robot_names():
         raise read.fail("robot", f"unknown robot {robot!r}; available: {', '.join(robot_names())}")
-    config_value = data.pop("config", 0)
+    config_value = data.pop("config", "taught")
     if config_value == "auto":
         config = None
+    elif config_value == "taught":
+        config = TAUGHT
     else:
         if isinstance(config_value, str):
-            raise read.fail("config", f'expected an integer 0..7 or "auto", got {_kind(config_value)}')
+            raise read.fail("config", f'expected an integer 0..7, "taught" or "auto", got {_kind(config_value)}')
         config = read._integer(config_value, "config", 0, 7)
 
     tool = dict(read.table(data, "tool"))
