@@ -16,7 +16,7 @@ import numpy as np
 from vjsim.cycle import CyclePlanner
 from vjsim.lift import LiftGeometry
 from vjsim.replay import CLEARANCE_TOLERANCE
-from vjsim.scene import PARK, TUBES, build_cell
+from vjsim.scene import TUBES, build_cell
 
 DENSE_STEP = 2e-4  # [m]
 
@@ -31,7 +31,6 @@ def dense_failures(program, robot, points: list[int], step: float = DENSE_STEP) 
     data.mocap_pos[cell.slot_mocap], data.mocap_quat[cell.slot_mocap] = cell.tube_pos, cell.tube_quat
     model.body_contype[cell.slot_bodies], model.body_conaffinity[cell.slot_bodies] = TUBES
     tube_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
-    arm, fingers, carried = cell.qpos_slices
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), 0.01, cell.reach)
     admissible = [i for i, p in enumerate(program.points) if p.admissible]
     wanted, found = set(points), {i: set() for i in points}
@@ -44,12 +43,7 @@ def dense_failures(program, robot, points: list[int], step: float = DENSE_STEP) 
         bound = np.abs(np.diff(t.q, axis=0)) @ cell.reach + np.abs(np.diff(t.opening))
         t = t.refined(np.maximum(np.ceil(bound / step), 1).astype(int))
         for i in range(len(t.q)):
-            data.qpos[arm], data.qpos[fingers] = t.q[i], t.opening[i]
-            if t.holding:
-                data.qpos[carried.start : carried.start + 3] = cell.tube_centres(t.T_tcp[i])
-                mujoco.mju_mat2Quat(data.qpos[carried.start + 3 : carried.stop], t.T_tcp[i, :3, :3].ravel())
-            else:
-                data.qpos[carried.start : carried.start + 3] = PARK
+            cell.pose(data, t.q[i], t.opening[i], t.T_tcp[i], t.holding)
             mujoco.mj_kinematics(model, data)
             mujoco.mj_collision(model, data)
             seated = t.seat is not None and t.seat[i] <= cell.clearance * (1 + 1e-6)

@@ -683,7 +683,6 @@ def test_thin_plates_at_random_instants_are_all_caught(clean):
         q = cycles[-1].motions[-1].q[-1]
     cell = replayer.cell
     data = mujoco.MjData(cell.model)
-    arm, fingers, carried = cell.qpos_slices
     caught = 0
     while caught < 12:
         motion, body, where = PLATE_TARGETS[rng.integers(len(PLATE_TARGETS))]
@@ -691,10 +690,7 @@ def test_thin_plates_at_random_instants_are_all_caught(clean):
         t = next(m for m in cycles[k].motions if m.motion == motion)
         s = float(rng.uniform(0.1, 0.9))
         at = t.resample(np.array([0.0, s, 1.0]))
-        data.qpos[arm], data.qpos[fingers] = at.q[1], at.opening[1]
-        if at.holding:
-            data.qpos[carried.start : carried.start + 3] = cell.tube_centres(at.T_tcp[1])
-            mujoco.mju_mat2Quat(data.qpos[carried.start + 3 : carried.stop], at.T_tcp[1, :3, :3].ravel())
+        cell.pose(data, at.q[1], at.opening[1], at.T_tcp[1], at.holding)
         mujoco.mj_kinematics(cell.model, data)
         b = mujoco.mj_name2id(cell.model, mujoco.mjtObj.mjOBJ_BODY, body)
         g = rng.choice([g for g in np.flatnonzero(cell.model.geom_bodyid == b) if cell.model.geom_contype[g]])

@@ -68,7 +68,7 @@ from .glide import Glide, extent, glide_of
 from .lift import LiftGeometry
 from .program import Program, ProgramPoint
 from .robots import Robot
-from .scene import PARK, TUBES, CellModel, build_cell
+from .scene import TUBES, CellModel, build_cell
 from .task import Task
 from .workers import in_processes, processes
 
@@ -236,7 +236,6 @@ class Replayer:
         self._looks: dict[str, Look] = {}
         self.look(self.kind)
         self.carried = {int(g) for g in cell.carried_geoms}
-        self.slices = cell.qpos_slices
         self.slot_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
         self.slot_tube = np.full(len(cell.slot_geoms), -1)
         self.data.mocap_pos[cell.slot_mocap] = cell.slot_park
@@ -545,13 +544,7 @@ class Replayer:
     def _sample(self, t: Trajectory, i: int) -> Sample:
         """Pose sample ``i`` of ``t`` in MuJoCo (the arm, the fingers and the held tube, or its park) and measure it."""
         m, d, cell = self.model, self.data, self.cell
-        arm, fingers, carried = self.slices
-        d.qpos[arm], d.qpos[fingers] = t.q[i], t.opening[i]
-        if t.holding:
-            d.qpos[carried.start : carried.start + 3] = cell.tube_centres(t.T_tcp[i])
-            mujoco.mju_mat2Quat(d.qpos[carried.start + 3 : carried.stop], t.T_tcp[i, :3, :3].ravel())
-        else:
-            d.qpos[carried.start : carried.start + 3] = PARK
+        cell.pose(d, t.q[i], t.opening[i], t.T_tcp[i], t.holding)
         mujoco.mj_kinematics(m, d)
         try:
             mujoco.mj_collision(m, d)

@@ -435,6 +435,18 @@ class CellModel:
                 hits[i] = bool(np.any((dist < 0.0) & ((fixed[g1] | moving[g1]) & moving[g2] | moving[g1] & fixed[g2])))
         return hits
 
+    def pose(self, data: mujoco.MjData, q: np.ndarray, opening: float, T_base_tcp: np.ndarray, holding: bool) -> None:
+        """Set ``data``'s joints for one sample: the arm ``q`` ``(6,)`` [rad], the fingers' ``opening``
+        [m], and the carried tube in the fingers at the TCP pose ``(4, 4)`` while ``holding``, else
+        at its park below the cell (MuJoCo's kinematics are the caller's to run)."""
+        arm, fingers, carried = self.qpos_slices
+        data.qpos[arm], data.qpos[fingers] = q, opening
+        if holding:
+            data.qpos[carried.start : carried.start + 3] = self.tube_centres(T_base_tcp)
+            mujoco.mju_mat2Quat(data.qpos[carried.start + 3 : carried.stop], T_base_tcp[:3, :3].ravel())
+        else:
+            data.qpos[carried.start : carried.start + 3] = PARK
+
     def tube_centres(self, T_base_tcp: np.ndarray) -> np.ndarray:
         """Centres ``(..., 3)`` of a tube held with its top at the TCP (its axis along the tool z) for TCP poses ``(..., 4, 4)``."""
         return T_base_tcp[..., :3, 3] + 0.5 * self.task.scene.tube_height * T_base_tcp[..., :3, 2]
