@@ -48,7 +48,7 @@ SAMPLES = ("grid", "random")
 CELL_FAILED = "cell failed"  # a row's verdict where the cell cannot work (cell_overlap): never the best, whatever its points
 COLUMNS = ["variant", "status", "error", "points", "admissible", "worst_margin_deg", "mean_margin_deg", "cycle_time_s", "verdict", "passed",
            "failed", "failures", "seconds", "worker", "hash"]  # fmt: skip
-RESUBMITS = 3  # a variant whose inputs were lost with their workers is submitted again this often
+RESUBMITS = 3  # a variant cancelled with the workers that ran it is submitted again this often
 SECONDS_PER_POINT = {"optimize": 1.0e-3, "validate": 40e-3}  # [s] the dry run's estimate per grid point (this project's 2-core machine)
 
 
@@ -299,8 +299,7 @@ def variant_folder(out_dir: Path, index: int, total: int) -> Path:
 
 
 def run_study(study: Study, out_dir: Path, client, validate: bool = False, progress: bool = True) -> StudyOutcome:
-    """Run every variant of ``study`` not already done on the Dask ``client`` (the base task is
-    scattered once to every worker); rows in variant order."""
+    """Run every variant of ``study`` not already done on the Dask ``client``; rows in variant order."""
     from dask.distributed import as_completed
     from tqdm import tqdm
 
@@ -315,13 +314,12 @@ def run_study(study: Study, out_dir: Path, client, validate: bool = False, progr
         else:
             rows[i] = done
     if todo:
-        # a key of its own (not the data's hash): a study run after another of the same base would
-        # get the key the scheduler is still releasing for the first, and wait for it forever
-        base = [client.scatter(study.base, broadcast=True, hash=False)]
+        # the base task (a few hundred bytes) goes with each variant: a broadcast scatter of it, run
+        # soon after another study's, left both workers spinning in get_data for good (Dask 2026.11)
         attempts = dict.fromkeys(todo, 0)
 
         def submit(i: int):
-            return client.submit(run_variant, base[0], variants[i], str(variant_folder(out_dir, i, len(variants))), validate, pure=False, retries=2)
+            return client.submit(run_variant, study.base, variants[i], str(variant_folder(out_dir, i, len(variants))), validate, pure=False, retries=2)
 
         futures = {submit(i): i for i in todo}
         done = as_completed(list(futures))
@@ -330,11 +328,10 @@ def run_study(study: Study, out_dir: Path, client, validate: bool = False, progr
             i = futures.pop(future)
             try:
                 rows[i] = future.result()
-            except CancelledError:  # its scattered input died with the workers that held it: scatter again, resubmit
+            except CancelledError:  # cancelled with the workers that ran it: submitted again
                 attempts[i] += 1
                 if attempts[i] > RESUBMITS:
                     raise
-                base[0] = client.scatter(study.base, broadcast=True, hash=False)
                 again = submit(i)
                 futures[again] = i
                 done.add(again)
