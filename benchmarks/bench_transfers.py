@@ -1,6 +1,6 @@
 """Planning the transfers: its cost per PTP, the share that needs via points, their cycle-time cost.
 
-Run: ``python benchmarks/bench_transfers.py``. For each shipped task and the paper box behind a
+Run: ``python benchmarks/bench_transfers.py``. For each shipped task (the re-rack one included) and the paper box behind a
 low wall (tests/test_transfers.py's, on the same box at 5 × 5: most of its transfers need via points), in one run: the PTPs proven, how
 many direct, with taught via points and with OMPL's, the planning time (ms per PTP), the cycle time
 of the planned program against the same program without its via points (what the direct PTPs
@@ -29,7 +29,7 @@ LOW_WALL = "\n[[scene.obstacle]]\nxyz = [450.0, 330.0, -150.0]\nsize = [400.0, 2
 
 
 def _tasks():
-    for name in ("paper_box", "kr6_box"):
+    for name in ("paper_box", "kr6_box", "kr6_rerack"):
         yield name, load_task(builtin_task_path(name))
     text = Path(builtin_task_path("paper_box")).read_text(encoding="utf-8").replace("count = [25, 25]", "count = [5, 5]").replace("pitch = [20.0, 20.0]", "pitch = [120.0, 120.0]")
     yield "paper_box on 5 x 5 behind a low wall", parse_task_text(text + LOW_WALL, "walled.toml")

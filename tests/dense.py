@@ -2,7 +2,7 @@
 
 It shares the planned motions with :mod:`vjsim.cell.replay` (the paths and timings are what is proven),
 and nothing of how the replay samples and measures them: every standing tube is in the cell
-(one tube slot per grid point, no pool), every collider carries the clearance as its margin (no
+(one tube slot per tube, no pool: a rack's slots join as the tubes are put in), every collider carries the clearance as its margin (no
 lookahead), no glides and no distance bound: each motion is sampled so that no point moves more
 than ``step`` between two samples by the crudest bound there is, Σ_j |Δq_j|·reach_j plus the
 fingers' travel (:attr:`vjsim.cell.scene.CellModel.reach`), and MuJoCo measures every sample.
@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from vjsim.cell.replay import CLEARANCE_TOLERANCE
-from vjsim.cell.scene import TUBES, build_cell
+from vjsim.cell.scene import TUBES, build_cell, tube_count
 from vjsim.plan.cycle import CyclePlanner
 from vjsim.plan.lift import LiftGeometry
 
@@ -26,10 +26,11 @@ def dense_failures(program, robot, points: list[int], step: float = DENSE_STEP) 
     closer than the clearance anywhere in its cycle (the retreat home with the program's last
     admissible point), found at samples no body point travels more than ``step`` [m] apart."""
     task = program.task
-    cell = build_cell(task, robot, visuals=False, pool=task.n_points)
+    cell = build_cell(task, robot, visuals=False, pool=tube_count(task))
     model, data = cell.model, mujoco.MjData(cell.model)
     data.mocap_pos[cell.slot_mocap], data.mocap_quat[cell.slot_mocap] = cell.tube_pos, cell.tube_quat
-    model.body_contype[cell.slot_bodies], model.body_conaffinity[cell.slot_bodies] = TUBES
+    box = cell.slot_bodies[: task.n_points]  # (a rack's slots stay empty until a tube is put in)
+    model.body_contype[box], model.body_conaffinity[box] = TUBES
     tube_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
     planner = CyclePlanner(task, robot, LiftGeometry.from_task(task), 0.01, cell.reach)
     admissible = [i for i, p in enumerate(program.points) if p.admissible]
@@ -49,7 +50,7 @@ def dense_failures(program, robot, points: list[int], step: float = DENSE_STEP) 
             seated = t.seat is not None and t.seat[i] <= cell.clearance * (1 + 1e-6)
             for c in range(data.ncon):
                 g1, g2 = (int(g) for g in data.contact.geom[c])
-                if seated and cell.floor_geom in (g1, g2) and (g1 in cell.carried_geoms or g2 in cell.carried_geoms):
+                if seated and (g1 in cell.floor_geoms or g2 in cell.floor_geoms) and (g1 in cell.carried_geoms or g2 in cell.carried_geoms):
                     continue  # the gripped tube on the floor it stood on
                 if data.contact.dist[c] < cell.clearance - CLEARANCE_TOLERANCE:
                     into.add(frozenset((name(g1), name(g2))))
@@ -59,6 +60,8 @@ def dense_failures(program, robot, points: list[int], step: float = DENSE_STEP) 
         for motion in cycle.motions:
             if motion.motion == "grip":  # the tube leaves its slot: the carried tube stands in for it
                 model.body_contype[cell.slot_bodies[i]] = model.body_conaffinity[cell.slot_bodies[i]] = 0
+            elif motion.motion == "withdraw":  # the tube stands in its rack slot
+                model.body_contype[cell.slot_bodies[task.n_points + i]], model.body_conaffinity[cell.slot_bodies[task.n_points + i]] = TUBES
             if i in wanted:
                 measure(motion, found[i])
         q = cycle.motions[-1].q[-1]

@@ -652,7 +652,7 @@ def test_a_jump_ends_the_motions_proof(clean):
     assert summary.to_dict()["proven_to"] == pytest.approx(summary.proven_to, abs=1e-6)
 
 
-@pytest.mark.parametrize("name", ["paper_box", "kr6_box"])
+@pytest.mark.parametrize("name", ["paper_box", "kr6_box", "kr6_rerack"])
 def test_the_replay_agrees_with_a_dense_replay(name, shipped):
     """The shipped tasks' first and last admissible points and two more, as run_optimize writes them
     (transfers planned): the pairs the replay fails for collision or clearance are those an
@@ -674,8 +674,8 @@ def test_the_replay_agrees_with_a_dense_replay(name, shipped):
 
 def test_what_the_optimiser_admits_the_proof_passes_on_the_shipped_tasks(shipped):
     """The gap between the points the planned program admits and those the proof passes is 0 on
-    both shipped tasks (the README's figure), and every PTP the planner wrote is in the proof."""
-    for name in ("paper_box", "kr6_box"):
+    every shipped task (the README's figure), and every PTP the planner wrote is in the proof."""
+    for name in ("paper_box", "kr6_box", "kr6_rerack"):
         program = shipped(name)
         replay = replay_program(program, load_robot(program.robot))
         failed = [(p.index, p.failures[0].detail) for p in replay.points if any(f.check != "not_admissible" for f in p.failures)]

@@ -21,7 +21,7 @@ from ..model.task import TAUGHT, Task
 from ..plan.cycletime import fastest_lifts
 from ..plan.lift import FingerGeometry, LiftGeometry
 from ..plan.optimize import GridSolution, OptimizerOptions, optimize_grid, reoptimize, taught_program
-from ..plan.program import FINGER_CAP, Program, ProgramPoint, program_json
+from ..plan.program import FINGER_CAP, Program, ProgramPoint, RackLift, program_json
 
 PLOT_FILES = ("workspace_map.png", "reachability_before.png", "reachability_after.png", "orientation_field.png")
 CYCLE_PLOT = "cycle_time.png"  # written with the validation
@@ -91,8 +91,11 @@ def check_memory(task: Task, lifts_at_once: int) -> None:
                                  f"{have / 2**30:.1f} GiB available; split the box into smaller tasks, or lift in fewer steps")  # fmt: skip
 
 
-def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution) -> Program:
-    """Assemble the program from the optimiser's solution and the taught ('before') evaluation."""
+def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution, racks: list[RackLift] | None = None) -> Program:
+    """Assemble the program from the optimiser's solution and the taught ('before') evaluation;
+    ``racks``: each point's rack slot lift in a re-rack task (:func:`fill_rack`; a point whose slot
+    cannot be filled is not admissible)."""
+    racks = racks or [None] * task.n_points
     indices = task.grid_indices()
     alphas = geometry.sample_alphas(solution.alpha0, solution.alpha1)
     poses = geometry.tcp_poses(np.arange(len(indices)), alphas)
@@ -102,7 +105,7 @@ def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, be
             index=(int(indices[i, 0]), int(indices[i, 1])),
             config=int(solution.config[i]),
             alpha=(float(solution.alpha0[i]), float(solution.alpha1[i])),
-            admissible=bool(r.admissible[i]),
+            admissible=bool(r.admissible[i]) and (racks[i] is None or racks[i].admissible),
             slack=float(r.slack[i]),
             limit_violation=float(r.violation[i]),
             margin=float(r.margin[i]),
@@ -113,6 +116,7 @@ def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, be
             finger=float(min(r.finger[i], FINGER_CAP)),
             wrist=float(r.wrist[i]),
             accel=float(r.accel[i]),
+            rack=racks[i],
         )
         for i in range(len(indices))
     ]
@@ -131,10 +135,35 @@ def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = N
     before = taught_program(robot, geometry, task.config, task.lift_alpha)
     solution = optimize_grid(robot, geometry, task.config, task.lift_alpha, options)
     solution, geometry = keep_standing(task, robot, geometry, solution, options)
+    racks = None
+    if task.rack is not None:
+        racks = fill_rack(task, robot, solution, options)
+        rejected = solution.result.admissible & ~np.array([rack.admissible for rack in racks])
+        if rejected.any():  # not unloaded: their tubes stay in the box
+            result = solution.result._replace(admissible=solution.result.admissible & ~rejected)
+            solution, geometry = keep_standing(task, robot, geometry, replace(solution, result=result), options)
     if task.objective == "cycle_time":
-        solution = fastest_lifts(task, robot, geometry, solution)
+        solution = fastest_lifts(task, robot, geometry, solution, racks)
     seconds = time.perf_counter() - start
-    return OptimizeOutcome(build_program(task, geometry, solution, before), before, seconds)
+    return OptimizeOutcome(build_program(task, geometry, solution, before, racks), before, seconds)
+
+
+def fill_rack(task: Task, robot: Robot, solution: GridSolution, options: OptimizerOptions) -> list[RackLift]:
+    """Each grid point's rack slot lift (:class:`~vjsim.plan.program.RackLift`) of a re-rack task
+    whose box ``solution`` the optimiser found: the virtual-joint optimisation of the rack as a box
+    (:meth:`~vjsim.model.task.Task.rack_task`), the open fingers kept off the tubes placed before
+    each slot — those of the points the box solution unloads (a point rejected later only empties
+    a slot: the fingers' clearance grows)."""
+    rack = task.rack_task()
+    check_memory(rack, options.lifts_at_once(rack.n_points))
+    filled = np.zeros(rack.n_points, dtype=bool)
+    filled[: task.n_points] = solution.result.admissible
+    geometry = LiftGeometry.from_task(rack)
+    geometry = replace(geometry, fingers=FingerGeometry.from_task(rack, filled=filled))
+    slots = optimize_grid(robot, geometry, rack.config, rack.lift_alpha, options)
+    points = build_program(rack, geometry, slots, slots).points
+    ws = task.motion.wrist_singularity
+    return [RackLift(p.config, p.alpha, p.q, p.admissible, p.margin, p.reason(ws)) for p in points[: task.n_points]]
 
 
 def keep_standing(task: Task, robot: Robot, geometry: LiftGeometry, solution: GridSolution, options: OptimizerOptions | None = None) -> tuple[GridSolution, LiftGeometry]:

@@ -385,11 +385,16 @@ def cell_differences(mine: Task, theirs: Task) -> list[str]:
         ("scene.obstacle", mine.scene.obstacles, theirs.scene.obstacles),
         ("gripper", mine.gripper, theirs.gripper),
         ("motion", mine.motion, theirs.motion),
-        ("place", (mine.place_xyz, mine.place_abc), (theirs.place_xyz, theirs.place_abc)),
+        ("place", _drop_off(mine), _drop_off(theirs)),
     ):
         if a != b:
             diffs.append(key)
     return diffs
+
+
+def _drop_off(task: Task) -> tuple:
+    """Where a task puts its tubes: the drop-off pose, or the rack's frame and slots."""
+    return task.place_xyz, task.place_abc, task.rack
 
 
 def _scene_dict(task: Task) -> dict:
@@ -399,11 +404,11 @@ def _scene_dict(task: Task) -> dict:
 @check("cell", "the drop-off validated is the program's own (validate --task with another drop-off never passes)", scope="cell")
 def same_drop_off(mine: Task, cell: CellModel, report: CellReport) -> None:
     theirs = cell.task
-    if (mine.place_xyz, mine.place_abc) != (theirs.place_xyz, theirs.place_abc):
+    if _drop_off(mine) != _drop_off(theirs):
         report.fail("cell", "place", np.array([0]), f"the drop-off validated ({theirs.source}) is not the program's own: the program's drop-off is not proven")
 
 
-@check("cell_overlap", "the box, its table, the pedestal, the obstacles, the robot's base and the standing tubes do not interpenetrate (MuJoCo never collides fixed bodies)", scope="cell")
+@check("cell_overlap", "the box, a rack, their tables, the pedestal, the obstacles, the robot's base and the tubes (a rack's where they will stand) do not interpenetrate", scope="cell")
 def cell_overlap(mine: Task, cell: CellModel, report: CellReport) -> None:
     for a, b, distance in cell.static_overlaps():
         report.fail("cell_overlap", "cell", np.array([0]), f"{a} and {b} interpenetrate by {-distance * 1e3:.1f} mm", bodies=(a, b))

@@ -170,7 +170,7 @@ class Replayer:
     def __init__(self, cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float):
         self.robot = robot
         self.step = step
-        self.standing = np.ones(cell.task.n_points, dtype=bool)
+        self.standing = cell.tube_home == "box"  # (N,): the box's tubes stand, a rack's slots are empty
         self.kind = "PTP"
         self._adopt(cell)
         strides = {kind: self._margins(kind).min() - self.reserve for kind in LOOKAHEAD}
@@ -238,8 +238,8 @@ class Replayer:
         self.carried = {int(g) for g in cell.carried_geoms}
         self.slot_of_geom = {int(g): j for j, g in enumerate(cell.slot_geoms)}
         self.slot_tube = np.full(len(cell.slot_geoms), -1)
+        self.floors = {int(g) for g in cell.floor_geoms}
         self.data.mocap_pos[cell.slot_mocap] = cell.slot_park
-        self.data.mocap_quat[cell.slot_mocap] = cell.tube_quat
 
     def sampled(self, motions: list[Trajectory]) -> list[tuple[Trajectory, Steps, np.ndarray]]:
         """Each of ``motions`` resampled (:meth:`_resampled`, by its kind's sampling), its
@@ -358,6 +358,7 @@ class Replayer:
         self.slot_tube[:] = -1
         self.slot_tube[:n] = tubes
         self.data.mocap_pos[cell.slot_mocap[:n]] = cell.tube_pos[tubes]
+        self.data.mocap_quat[cell.slot_mocap[:n]] = cell.tube_quat[tubes]
         self.data.mocap_pos[cell.slot_mocap[n:]] = cell.slot_park[n:]
         # an empty slot leaves the broad phase (which loops over every body that may collide)
         self.model.body_contype[cell.slot_bodies[:n]], self.model.body_conaffinity[cell.slot_bodies[:n]] = TUBES
@@ -554,12 +555,12 @@ class Replayer:
         sample = Sample(d.site_xpos[cell.tcp_site].copy(), d.site_xmat[cell.tcp_site].copy(), [], {}, seated)
         if d.ncon:
             contacts = d.contact  # the arrays of all contacts at once: much cheaper than one struct each
-            near, slot_of, mover_of, carried, floor, planes = sample.near, self.slot_of, self.mover_of, self.carried, cell.floor_geom, sample.planes
+            near, slot_of, mover_of, carried, floors, planes = sample.near, self.slot_of, self.mover_of, self.carried, self.floors, sample.planes
             glide = self.gliding
             gliders, slopes = (self.gliders, (contacts.frame[: d.ncon, :3] @ glide.direction).tolist()) if glide is not None else ((), repeat(0.0))
             for dist, (g1, g2), slope in zip(contacts.dist[: d.ncon].tolist(), contacts.geom[: d.ncon].tolist(), slopes):  # (a few: plain Python is quicker than numpy)
-                if seated and floor in (g1, g2) and (g1 in carried or g2 in carried):
-                    continue  # the gripped tube still standing on (or just above) the floor it stood on
+                if seated and (g1 in floors or g2 in floors) and (g1 in carried or g2 in carried):
+                    continue  # the gripped tube still standing on (or just above) the floor it stood on, or is put down on
                 slot = slot_of[mover_of[g1]][mover_of[g2]]
                 if slot == UNPAIRED:
                     raise RuntimeError(f"MuJoCo measured {self.cell.geom_name(g1)} against {self.cell.geom_name(g2)}, a pair CellModel.moving_pairs leaves out")
@@ -597,12 +598,22 @@ class Replayer:
         report.motions.append(MotionSummary(t.motion, n, float(record.displacement.max(initial=0.0)), t.start, t.duration, proven_to))
 
     def restore_tubes(self) -> None:
-        """Every tube standing again (a cell replays several ranges of points in turn)."""
-        self.standing[:] = True
+        """Every tube of the box standing again, a rack empty (a cell replays several ranges of points in turn)."""
+        self.standing[:] = self.cell.tube_home == "box"
 
     def hold(self, point_index: int) -> None:
         """Grip the tube of a grid point: it no longer stands (the carried tube takes its place)."""
         self.standing[point_index] = False
+
+    def put(self, point_index: int) -> None:
+        """Leave the tube of a grid point in its rack slot (slot n for point n): it stands there from now on."""
+        self.standing[self.cell.task.n_points + point_index] = True
+
+    def unloaded(self, point_index: int) -> None:
+        """The tubes as they stand once a grid point's cycle is done: gripped, and in a re-rack task put in its slot."""
+        self.hold(point_index)
+        if self.cell.task.rack is not None:
+            self.put(point_index)
 
     def run_points(self, indices: list[int], points: list[ProgramPoint], q: np.ndarray, reports: list[PointReport]) -> np.ndarray:
         """Replay the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
@@ -619,6 +630,8 @@ class Replayer:
                 for motion, (_, _, near) in zip(cycle.motions, sampled[len(tubes) :]):
                     if motion.motion == "grip":
                         self.hold(i)
+                    elif motion.motion == "withdraw":  # the tube stands in its slot, between the open fingers
+                        self.put(i)
                     tubes.append(self.standing_near(near))
             records = iter(self.measure_together([(t, travel, standing) for (t, travel, _), standing in zip(sampled, tubes)]))
             for i, cycle, report in zip(batch, cycles, reports[done:]):
@@ -734,7 +747,7 @@ def _replay_points(chunk: list[int], program: Program | None = None, replayer: R
     earlier = [i for i in range(chunk[0]) if program.points[i].admissible]
     replayer.restore_tubes()
     for i in earlier:  # taken already
-        replayer.hold(i)
+        replayer.unloaded(i)
     q = replayer.robot.home.copy()
     if earlier:  # where the previous point's cycle ends
         q = replayer.planner.plan_point(earlier[-1], program.points[earlier[-1]], q).motions[-1].q[-1]

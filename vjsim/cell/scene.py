@@ -68,6 +68,8 @@ SPHERE_PIECES = 16  # at most this many pieces along each axis of a collider
 STATIC_TOUCH = 1e-6  # [m] fixed objects may touch (the box on its table, the robot on its pedestal), not interpenetrate deeper
 TUBES_PER_MESH = 64  # drawn tubes merged into one mesh: few draw calls, and a small mesh to upload when one leaves
 TUBE_RGBA = np.array([0.75, 0.85, 0.95, 1.0])
+WALL_RGBA = [0.45, 0.35, 0.25, 1.0]
+RACK_TUBES = "rack_tubes_"  # the drawn meshes of the tubes placed in a rack
 GRIPPER_BODIES = ("gripper", "finger_left", "finger_right")
 WALL = 0.004  # wall and floor thickness [m]
 # Exact distances (tests/test_collision.py holds each against coal, an independent exact reference): every
@@ -88,13 +90,15 @@ class CellModel:
     ``joint_ids`` and ``qpos_adr`` ``(6,)`` ids and qpos addresses of joint_1..6; ``finger_qpos``
     ``(2,)`` qpos addresses of the fingers' slide joints (opening beyond the closed position [m]);
     ``tcp_site`` id; ``slot_geoms`` / ``slot_mocap`` ``(S,)`` the tube slots' geom and mocap ids;
-    ``tube_pos`` ``(P, 3)`` [m] the standing tubes' centres in grid order and ``tube_quat`` ``(4,)``
-    their orientation (w, x, y, z); ``drawn_tubes`` the drawn tubes (None without visuals);
+    ``tube_pos`` ``(N, 3)`` [m] the centres of the tubes where they can stand (:func:`tube_grids`:
+    the box's in grid order, then a rack's slots) and ``tube_quat`` ``(N, 4)`` their orientation
+    (w, x, y, z); ``drawn_tubes`` the box's drawn tubes and ``drawn_rack`` the rack's (None without
+    visuals, or without a rack);
     ``carried_qpos`` the qpos address of the carried tube's free joint
     (position, then quaternion w, x, y, z), ``carried_body`` its body and ``carried_geoms`` its collider; ``reach`` ``(6,)``
     [m]: for each joint, the largest distance from its axis' anchor of any point it carries
     (links, gripper, held tube), so that a joint step Δq moves no point more than Σ|Δq_j|·reach_j;
-    ``floor_geom`` the box floor (the carried tube stands on it when gripped); ``chain`` the
+    ``floor_geoms`` the box's floor and a rack's (the carried tube stands on them when gripped or released); ``chain`` the
     arm's and gripper's moving bodies, parents first; ``clearance`` [m] the distance every pair
     must keep; ``margin`` [m] (≥ the clearance) the MuJoCo margin every collider carries: MuJoCo
     reports each pair closer than it, with its distance; ``meshes`` whether the robot is its
@@ -114,11 +118,12 @@ class CellModel:
     tube_pos: np.ndarray
     tube_quat: np.ndarray
     drawn_tubes: TubeMeshes | TubeTexture | None
+    drawn_rack: TubeMeshes | None
     carried_qpos: int
     carried_body: int
     carried_geoms: np.ndarray
     reach: np.ndarray
-    floor_geom: int
+    floor_geoms: np.ndarray
     chain: tuple[ChainBody, ...]
     clearance: float
     margin: float
@@ -264,7 +269,29 @@ class CellModel:
         return np.concatenate(body), local, radius, np.ascontiguousarray(axes.transpose(1, 0, 2))
 
     def tubes_near(self, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
-        """Grid points ``(P,)`` bool whose standing tube comes within ``within`` [m] (per body
+        """The tubes ``(N,)`` bool (:attr:`tube_pos`' order) that come within ``within`` [m] of a
+        collider of the moving bodies at some sample of :meth:`motion_poses` ``pos``, ``rot`` (with
+        ``starts``: per motion ``(M, N)``), wherever they stand: :meth:`grid_tubes_near` of each of
+        the cell's grids (:func:`tube_grids`)."""
+        return np.concatenate([self.grid_tubes_near(grid, C, pos, rot, within, starts) for grid, C in zip(self.grids, self.grid_frames)], axis=-1)
+
+    @cached_property
+    def grids(self) -> list[Task]:
+        """The cell's grids of tubes (:func:`tube_grids`), computed once."""
+        return tube_grids(self.task)
+
+    @cached_property
+    def grid_frames(self) -> list[np.ndarray]:
+        """Each grid's box frame ``(4, 4)`` (:attr:`grids`), computed once."""
+        return [grid.T_base_box for grid in self.grids]
+
+    @cached_property
+    def tube_home(self) -> np.ndarray:
+        """``(N,)`` where each tube stands (:attr:`tube_pos`' order): its object in :attr:`static_objects`, "box" or "rack"."""
+        return np.concatenate([np.full(grid.n_points, name) for grid, name in zip(self.grids, ("box", "rack"))])
+
+    def grid_tubes_near(self, task: Task, C: np.ndarray, pos: np.ndarray, rot: np.ndarray, within: float | np.ndarray, starts: np.ndarray | None = None) -> np.ndarray:
+        """Grid points ``(P,)`` bool of the box of ``task`` (one of :attr:`grids`, whose frame is ``C`` ``(4, 4)``) whose tube comes within ``within`` [m] (per body
         ``(K,)``, :attr:`corners`' order, or per sample and body ``(n, K)``) of a collider of the
         moving bodies at some sample of :meth:`motion_poses` ``pos``, ``rot`` — a superset: each
         collider is taken as pieces of its box, each within a bounding sphere, and each tube's
@@ -288,8 +315,7 @@ class CellModel:
         within = np.broadcast_to(np.asarray(within, dtype=float), (n, len(self.chain) + 1))
         reach = within.T[body[:kept]] * (1 + 1e-6) + 1e-9  # (K, n)
         radius = radius[:kept, None] + reach
-        task, sc = self.task, self.task.scene
-        C = self.T_base_box
+        sc = task.scene
         origin = ((pos - C[:3, 3]).reshape(-1, 3) @ C[:3, :3]).reshape(n, bodies, 3)  # each body's origin in the box frame
         turn = (np.ascontiguousarray(rot.transpose(1, 3, 0, 2)).reshape(-1, 3) @ C[:3, :3]).reshape(bodies, 3, 3 * n)  # R_bᵀ·C_R by body, a row of it per sample
         p = np.empty((kept, n, 3))  # (K, n, 3): the spheres' centres in the box frame, each body's in one product
@@ -316,9 +342,13 @@ class CellModel:
         return near[0] if starts is None else near
 
     def tube_name(self, index: int) -> str:
-        """The report's name of the standing tube of grid point ``index``."""
-        k, l = divmod(int(index), self.task.count[1])
-        return f"tube_{k}_{l}"
+        """The report's name of tube ``index`` (:attr:`tube_pos`' order): ``tube_k_l`` of the box's grid point (k, l), ``rack_tube_k_l`` of the rack's slot."""
+        index, (box, *rack) = int(index), self.grids
+        if index < box.n_points:
+            k, l = divmod(index, box.count[1])
+            return f"tube_{k}_{l}"
+        k, l = divmod(index - box.n_points, rack[0].count[1])
+        return f"rack_tube_{k}_{l}"
 
     @property
     def qpos_slices(self) -> tuple[slice, slice, slice]:
@@ -338,15 +368,15 @@ class CellModel:
 
     @cached_property
     def static_objects(self) -> dict[str, np.ndarray]:
-        """The cell's fixed objects and their collision geoms: ``box`` (floor, walls, table), the
-        pedestal, each obstacle, and each robot link welded to the world (its base)."""
+        """The cell's fixed objects and their collision geoms: ``box`` (floor, walls, table), a
+        ``rack`` likewise, the pedestal, each obstacle, and each robot link welded to the world (its base)."""
         m = self.model
         objects: dict[str, list[int]] = {}
         for g in np.flatnonzero((m.geom_contype > 0) | (m.geom_conaffinity > 0)):
             body = int(m.geom_bodyid[g])
             if body == 0:
                 name = self.geom_name(int(g))
-                name = "box" if name.startswith("box_") or name == "table" else name
+                name = "box" if name.startswith("box_") or name == "table" else "rack" if name.startswith("rack_") else name
             elif m.body_weldid[body] == 0 and m.body_mocapid[body] < 0:
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
             else:
@@ -373,19 +403,20 @@ class CellModel:
         return found + self._tube_overlaps(data, objects, depth, np.eye(4) if T_move is None else T_move)
 
     def _tube_overlaps(self, data: mujoco.MjData, objects: list[tuple[str, np.ndarray]], depth: float, T_move: np.ndarray) -> list[tuple[str, str, float]]:
-        """:meth:`static_overlaps` of the standing tubes (moved by ``T_move``): the first tube slot
+        """:meth:`static_overlaps` of the tubes wherever they can stand (the box's moved by ``T_move``): the first tube slot
         posed at each tube that comes within bounding spheres of an object, in ``data``."""
         m, sc, slot = self.model, self.task.scene, int(self.slot_geoms[0])
-        centres = self.tube_pos @ T_move[:3, :3].T + T_move[:3, 3]
-        data.geom_xmat[slot] = (T_move[:3, :3] @ _matrix(self.tube_quat)).ravel()
+        home = self.tube_home
+        moved = home == "box"
+        centres = self.tube_pos.copy()
+        centres[moved] = centres[moved] @ T_move[:3, :3].T + T_move[:3, 3]
         found = []
         for name, geoms in objects:
-            if name == "box":  # the tubes stand on its floor, within its walls (the task file's checks)
-                continue
             gaps = np.min([norm3(*(centres - data.geom_xpos[g]).T) - m.geom_rbound[g] for g in geoms], axis=0) - np.hypot(sc.tube_radius, sc.tube_height / 2)
             overlaps = []
-            for k in np.flatnonzero(gaps < 0.0):
+            for k in np.flatnonzero((gaps < 0.0) & (home != name)):  # (a tube stands on its own box's floor, within its walls: the task file's checks)
                 data.geom_xpos[slot] = centres[k]
+                data.geom_xmat[slot] = ((T_move[:3, :3] if moved[k] else np.eye(3)) @ _matrix(self.tube_quat[k])).ravel()
                 distance = min(mujoco.mj_geomDistance(m, data, int(g), slot, 0.01, None) for g in geoms)
                 if distance < -depth:
                     overlaps.append((float(distance), int(k)))
@@ -583,29 +614,35 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, margin: float) -> None:
         spec.add_exclude(bodyname1=BODIES[-1], bodyname2=finger)
 
 
-def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | None, margin: float, pool: int, tube_faces: int) -> None:
-    sc = task.scene
-    C = task.T_base_box
-    world = spec.worldbody
-    nx, ny = task.count
-    length = np.array([(nx - 1) * task.pitch[0], (ny - 1) * task.pitch[1]])
+def _add_crate(spec: mujoco.MjSpec, grid: Task, prefix: str, table: str, margin: float) -> None:
+    """The floor, four walls and table slab of a box of tubes: ``grid``'s box (the task's, or its
+    rack's, :meth:`~vjsim.model.task.Task.rack_task`), named ``prefix_floor``, ``prefix_wall_x0``, ... and ``table``."""
+    sc, C, world = grid.scene, grid.T_base_box, spec.worldbody
+    length = (np.array(grid.count) - 1) * np.array(grid.pitch)
     lo, hi = -np.full(2, sc.wall_margin), length + sc.wall_margin
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     t = WALL
     floor_z = -sc.tube_height
-    wall = [0.45, 0.35, 0.25, 1.0]
     I = np.eye(3)
-    _add_box(spec, world, "box_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, wall, margin)
-    _add_box(spec, world, "table", C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], margin)
+    _add_box(spec, world, f"{prefix}_floor", C @ _offset(I, [*centre, floor_z - t / 2]), [*(half + t), t / 2], ENV, WALL_RGBA, margin)
+    _add_box(spec, world, table, C @ _offset(I, [*centre, floor_z - t - 0.015]), [*(half + 0.1), 0.015], ENV, [0.6, 0.6, 0.55, 1], margin)
     z = floor_z + sc.wall_height / 2
     for name, c, h in (
-        ("box_wall_x0", [lo[0] - t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
-        ("box_wall_x1", [hi[0] + t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
-        ("box_wall_y0", [centre[0], lo[1] - t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
-        ("box_wall_y1", [centre[0], hi[1] + t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
+        ("wall_x0", [lo[0] - t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
+        ("wall_x1", [hi[0] + t / 2, centre[1], z], [t / 2, half[1] + t, sc.wall_height / 2]),
+        ("wall_y0", [centre[0], lo[1] - t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
+        ("wall_y1", [centre[0], hi[1] + t / 2, z], [half[0], t / 2, sc.wall_height / 2]),
     ):
-        _add_box(spec, world, name, C @ _offset(I, c), h, ENV, wall, margin)
-    quat = list(_quat(C[:3, :3]))
+        _add_box(spec, world, f"{prefix}_{name}", C @ _offset(I, c), h, ENV, WALL_RGBA, margin)
+
+
+def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | None, margin: float, pool: int, tube_faces: int) -> None:
+    sc = task.scene
+    world = spec.worldbody
+    _add_crate(spec, task, "box", "table", margin)
+    if task.rack is not None:
+        _add_crate(spec, task.rack_task(), "rack", "rack_table", margin)
+    quat = list(_quat(task.T_base_box[:3, :3]))
     size = [sc.tube_radius, sc.tube_height / 2, 0]
     for j in range(pool):  # mocap bodies: the replay poses them in mjData, and MuJoCo's broad phase sees each apart
         slot = world.add_body(name=f"tube_slot_{j}", pos=list(_slot_park(j)), quat=quat, mocap=True)
@@ -613,9 +650,12 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
     if tube_rgba is not None:
         sides = next((n for n in TUBE_SIDES if task.n_points * (3 * n - 2) <= tube_faces), None)  # a prism's sides and its top's fan
         if sides is None:
-            _add_tube_block(spec, task, tube_rgba, wall)
+            _add_tube_block(spec, task, tube_rgba, WALL_RGBA)
         else:
             _add_tube_meshes(spec, task, tube_rgba, sides)
+        if task.rack is not None:  # drawn as they are placed (hidden until then: Film)
+            rack = task.rack_task()
+            _add_tube_meshes(spec, rack, np.broadcast_to(TUBE_RGBA, (rack.n_points, 4)), TUBE_SIDES[-1], prefix=RACK_TUBES)
     # a free joint, not a mocap body: MuJoCo never collides two bodies welded to the world
     carried = world.add_body(name="carried_tube", pos=list(PARK))
     carried.add_freejoint(name="carried_tube")
@@ -640,11 +680,23 @@ def _tube_centres(task: Task) -> np.ndarray:
     return local @ task.T_base_box[:3, :3].T + task.T_base_box[:3, 3]
 
 
-def _add_tube_meshes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray, n: int) -> None:
+def tube_count(task: Task) -> int:
+    """How many tubes the cell can hold: the box's and the rack's slots (:func:`tube_grids`)."""
+    return sum(grid.n_points for grid in tube_grids(task))
+
+
+def tube_grids(task: Task) -> list[Task]:
+    """The grids of tubes in ``task``'s cell, each as a box (its frame, count and pitch): the box,
+    and a re-rack task's rack (:meth:`~vjsim.model.task.Task.rack_task`). The cell numbers their
+    tubes in this order: the box's grid points 0..P − 1, then the rack's slots from P."""
+    return [task] + ([] if task.rack is None else [task.rack_task()])
+
+
+def _add_tube_meshes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray, n: int, prefix: str = "tubes_") -> None:
     """The standing tubes, drawn: merged meshes of up to :data:`TUBES_PER_MESH` tubes of one colour
     (``tube_rgba`` ``(P, 4)``) in grid order, each tube a prism of ``n`` sides and its top (the
     bottom stands on the box floor, never seen), so that drawing the box costs a few draw calls
-    and hiding a tube re-uploads a small mesh."""
+    and hiding a tube re-uploads a small mesh; named ``prefix`` and their colour and part."""
     sc, R = task.scene, task.T_base_box[:3, :3]
     angle = 2 * np.pi * np.arange(n) / n
     ring = np.stack([sc.tube_radius * np.cos(angle), sc.tube_radius * np.sin(angle)], axis=-1)
@@ -660,7 +712,7 @@ def _add_tube_meshes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray, n: 
         for b, members in enumerate(np.array_split(same, -(-len(same) // TUBES_PER_MESH))):
             vertices = (centres[members, None, :] + prism).reshape(-1, 3)
             triangles = (faces[None] + 2 * n * np.arange(len(members))[:, None, None]).reshape(-1, 3)
-            name = f"tubes_{c}_{b}"
+            name = f"{prefix}{c}_{b}"
             spec.add_mesh(name=name, uservert=vertices.ravel().tolist(), userface=triangles.ravel().tolist())
             geom = spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, rgba=list(rgba), group=2)
             geom.contype = geom.conaffinity = 0
@@ -768,9 +820,9 @@ class TubeMeshes:
     upload = mujoco.mjtObj.mjOBJ_MESH
 
     @classmethod
-    def of(cls, model: mujoco.MjModel, task: Task) -> TubeMeshes:
-        """Which vertex belongs to which tube, from where it lies in the compiled model."""
-        meshes = [m for m in range(model.nmesh) if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MESH, m).startswith("tubes_")]
+    def of(cls, model: mujoco.MjModel, task: Task, prefix: str = "tubes_") -> TubeMeshes:
+        """Which vertex belongs to which tube of ``task``'s box (meshes named ``prefix``...), from where it lies in the compiled model."""
+        meshes = [m for m in range(model.nmesh) if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MESH, m).startswith(prefix)]
         owner_mesh, owner_vertex, owner_tube = [], [], []
         C = task.T_base_box
         for m in meshes:
@@ -858,7 +910,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     _add_gripper(spec, task, margin)
     if visuals:
         tube_rgba = np.broadcast_to(TUBE_RGBA if tube_rgba is None else tube_rgba, (task.n_points, 4))
-    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, task.n_points)), tube_faces)
+    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, tube_count(task))), tube_faces)
     for i, obstacle in enumerate(task.scene.obstacles):
         _add_box(spec, spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], margin)
     if task.scene.pedestal is not None:
@@ -887,7 +939,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     def joint_id(name):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
 
-    slots = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"tube_slot_{j}") for j in range(max(1, min(pool, task.n_points)))]
+    slots = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"tube_slot_{j}") for j in range(max(1, min(pool, tube_count(task))))]
     model.body_contype[slots] = model.body_conaffinity[slots] = 0  # empty: out of the broad phase until the replay fills them
     carried_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "carried_tube")
     joints = np.array([joint_id(f"joint_{j}") for j in range(1, 7)])
@@ -904,14 +956,15 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         slot_geoms=np.array([int(model.body_geomadr[b]) for b in slots]),
         slot_bodies=np.array(slots),
         slot_mocap=np.array([int(model.body_mocapid[b]) for b in slots]),
-        tube_pos=_tube_centres(task),
-        tube_quat=_quat(task.T_base_box[:3, :3]),
+        tube_pos=np.concatenate([_tube_centres(grid) for grid in tube_grids(task)]),
+        tube_quat=np.concatenate([np.repeat(_quat(grid.T_base_box[:3, :3])[None], grid.n_points, axis=0) for grid in tube_grids(task)]),
         drawn_tubes=(TubeTexture.of(model, task) if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, "tubes") >= 0 else TubeMeshes.of(model, task)) if visuals else None,
+        drawn_rack=TubeMeshes.of(model, task.rack_task(), RACK_TUBES) if visuals and task.rack is not None else None,
         carried_qpos=int(model.jnt_qposadr[model.body_jntadr[carried_body]]),
         carried_body=int(carried_body),
         carried_geoms=np.flatnonzero((model.geom_bodyid == carried_body) & (model.geom_contype > 0)),
         reach=_reach(model, joints, float(np.hypot(sc.tube_height, sc.tube_radius)), tcp),
-        floor_geom=geom_id("box_floor"),
+        floor_geoms=np.array([geom_id(f"{name}_floor") for name in ("box", "rack")[: len(tube_grids(task))]]),
         chain=_chain(model, carried_body),
         clearance=clearance,
         margin=margin,

@@ -78,16 +78,17 @@ class TransferPlanner:
         self.T_flange_tcp = self.task.T_flange_tcp
         # for the planner's quick test of whether any body comes near the tubes: the moving bodies
         # (the held tube last), their colliders' bounding spheres (by body; centre in the body [m],
-        # radius [m]), and the tubes' box in the box frame [m]
+        # radius [m]), and each grid's frame and the box its tubes fill in that frame [m] (the box's, a rack's)
         carried = int(self.cell.model.geom_bodyid[self.cell.carried_geoms[0]])
         self.bodies = [c.body for c in self.cell.chain] + [carried]
         sc = self.task.scene
         spheres = [c.spheres for c in self.cell.chain] + [np.array([[0.0, 0.0, 0.0, np.hypot(sc.tube_radius, sc.tube_height / 2)]])]
         self.sphere_body = np.concatenate([np.full(len(b), k) for k, b in enumerate(spheres)])
         self.sphere_centre, self.sphere_radius = np.concatenate(spheres)[:, :3], np.concatenate(spheres)[:, 3]
-        self.box_origin, self.box_axes = self.task.T_base_box[:3, 3], self.task.T_base_box[:3, :3]
-        span = (np.array(self.task.count) - 1) * np.array(self.task.pitch)
-        self.tube_region = (np.array([-sc.tube_radius, -sc.tube_radius, -sc.tube_height]), np.array([span[0] + sc.tube_radius, span[1] + sc.tube_radius, 0.0]))
+        self.tube_regions = []
+        for grid, C in zip(self.cell.grids, self.cell.grid_frames):
+            span = (np.array(grid.count) - 1) * np.array(grid.pitch)
+            self.tube_regions.append((C, np.array([-sc.tube_radius, -sc.tube_radius, -sc.tube_height]), np.array([span[0] + sc.tube_radius, span[1] + sc.tube_radius, 0.0])))
         self.stats = PlanStats()
 
     def proves(self, motion: str, waypoints: list[np.ndarray], holding: bool) -> bool:
@@ -147,10 +148,10 @@ class TransferPlanner:
 
     def take(self, unloaded: list[int]) -> None:
         """The tubes as they stand after the points ``unloaded`` (grid indices) have been: those
-        taken, every other standing."""
+        taken (and put in their rack slots), every other standing."""
         self.replayer.restore_tubes()
         for i in unloaded:
-            self.replayer.hold(i)
+            self.replayer.unloaded(i)
 
     def ends(self, i: int, point: ProgramPoint) -> tuple[np.ndarray, np.ndarray, float]:
         """Where point ``i``'s lift ends ``(6,)`` [rad] as the replay runs it, the joint values at
@@ -181,14 +182,19 @@ class TransferPlanner:
         pos, rot = data.xpos[bodies], data.xmat[bodies].reshape(-1, 3, 3)  # (MuJoCo's kinematics: CellModel.motion_poses)
         kept = self.sphere_body < len(bodies)
         centres = pos[self.sphere_body[kept]] + np.einsum("kij,kj->ki", rot[self.sphere_body[kept]], self.sphere_centre[kept])
-        local = (centres - self.box_origin) @ self.box_axes  # in the box frame
-        outside = np.linalg.norm(np.maximum(np.maximum(self.tube_region[0] - local, local - self.tube_region[1]), 0.0), axis=1)
         tubes = np.zeros(0, int)
-        if np.any(outside <= self.sphere_radius[kept] + within):  # a collider's bounding sphere near the tubes: the pool's own test
+        if any(self._near(centres, self.sphere_radius[kept] + within, *region) for region in self.tube_regions):  # a collider's bounding sphere near the tubes: the pool's own test
             tubes = replayer.standing_near(cell.tubes_near(pos[None], rot[None], within=within))
         replayer.place_tubes(tubes)
         measured = replayer._sample(sample, 0)
         return min(measured.near.values(), default=np.inf) >= within
+
+    @staticmethod
+    def _near(centres: np.ndarray, reach: np.ndarray, C: np.ndarray, low: np.ndarray, high: np.ndarray) -> bool:
+        """Whether a sphere (centres ``(k, 3)`` [m] in the base frame, radii ``reach`` ``(k,)`` [m]) reaches
+        the box ``low``..``high`` [m] of a grid's frame ``C`` ``(4, 4)``."""
+        local = (centres - C[:3, 3]) @ C[:3, :3]
+        return bool(np.any(np.linalg.norm(np.maximum(np.maximum(low - local, local - high), 0.0), axis=1) <= reach))
 
     def sampled(self, q_from: np.ndarray, q_to: np.ndarray, holding: bool) -> list[np.ndarray] | None:
         """A collision-free joint path from ``q_from`` to ``q_to`` by OMPL's RRT-Connect, simplified
@@ -312,7 +318,7 @@ def _plan_point(planner: TransferPlanner, i: int, point: ProgramPoint, q_prev: n
             if planned[motion] is None:
                 replayer.standing[i] = True
                 return replace(point, admissible=False, transfer=f"no collision-free {_WAYS[motion]} was found")
-    replayer.standing[i] = False
+    replayer.unloaded(i)
     return replace(point, via_approach=planned.get("approach", NO_VIA), via_place=planned.get("place", NO_VIA))
 
 

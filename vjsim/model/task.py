@@ -12,7 +12,7 @@ import datetime
 import math
 import sys
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -135,6 +135,17 @@ TAUGHT = -1  # Task.config where the task file names none: resolved to slot 0 or
 
 
 @dataclass(frozen=True)
+class Rack:
+    """A rack as the drop-off: ``count`` slots (B_x, B_y) at ``pitch`` (D_x, D_y) [m] in the frame
+    [place] xyz, abc, laid out as the box's tubes in its frame. Grid point n of the box (k-major)
+    goes into slot n, whatever becomes of the others (a slot stays empty where its point is not
+    unloaded), so that where a tube ends up never depends on another tube's fate."""
+
+    count: tuple[int, int]
+    pitch: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class Task:
     """A validated task in SI units.
 
@@ -168,11 +179,22 @@ class Task:
     place_abc: tuple[float, float, float] | None = None
     box_search: BoxSearch | None = None
     source: str = "<task>"
+    rack: Rack | None = None
 
     @property
     def T_base_place(self) -> np.ndarray | None:
-        """Drop-off pose of the TCP ``(4, 4)``, or None when the task has no [place]."""
+        """Drop-off pose of the TCP ``(4, 4)`` — or, for a rack, the rack's frame (as :attr:`T_base_box`
+        is the box's) — or None when the task has no [place]."""
         return None if self.place_xyz is None else pose(abc_to_matrix(self.place_abc), self.place_xyz)
+
+    def rack_task(self) -> Task:
+        """The rack as a box of its own: this task with the rack's frame, count and pitch as its
+        [box] (no drop-off, no search), whose lift of grid point n is slot n's (the tube's descent
+        into it is that lift run backwards). The rack's slots hold the same tubes as the box."""
+        if self.rack is None:
+            raise ValueError("the task's [place] is not a rack")
+        return replace(self, box_xyz=self.place_xyz, box_abc=self.place_abc, count=self.rack.count, pitch=self.rack.pitch, place_xyz=None,
+                       place_abc=None, rack=None, box_search=None)  # fmt: skip
 
     def require_place(self, why: str) -> None:
         """Refuse a task without a drop-off where the whole unload cycle runs (``why``: the command or
@@ -221,7 +243,10 @@ class Task:
             },
             "gripper": {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self.gripper).items()},
             "motion": asdict(self.motion) | {"ptp_override": 100.0 * self.motion.ptp_override},
-        } | ({} if self.place_xyz is None else {"place": {"xyz": list(self.place_xyz), "abc": list(self.place_abc)}})
+        } | ({} if self.place_xyz is None else {"place": {"xyz": list(self.place_xyz), "abc": list(self.place_abc)} | self._rack_dict()})
+
+    def _rack_dict(self) -> dict[str, Any]:
+        return {} if self.rack is None else {"count": list(self.rack.count), "pitch": list(self.rack.pitch)}
 
 
 # -- validation -------------------------------------------------------------------------------
@@ -350,15 +375,7 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     box = dict(read.table(data, "box"))
     box_xyz = read.vector(box, "xyz", "box.xyz", 3)
     box_abc = read.vector(box, "abc", "box.abc", 3, default=(0.0, 0.0, 0.0))
-    if "count" not in box:
-        raise read.fail("box.count", "missing required key (an array of 2 integers >= 1)")
-    count_value = box.pop("count")
-    if not isinstance(count_value, list) or len(count_value) != 2:
-        raise read.fail("box.count", f"expected an array of 2 integers >= 1, got {_kind(count_value)}")
-    count = tuple(read._integer(c, f"box.count[{i}]", 1, MAX_POINTS) for i, c in enumerate(count_value))
-    if count[0] * count[1] > MAX_POINTS:
-        raise read.fail("box.count", f"{count[0]} x {count[1]} = {count[0] * count[1]} points; at most {MAX_POINTS} accepted")
-    pitch = read.vector(box, "pitch", "box.pitch", 2, positive=True)
+    count, pitch = _grid(read, box, "box")
     search = _parse_search(read, read.table(box, "search"), scale_length, scale_angle) if "search" in box else None
     read.no_more(box, "box", ["xyz", "abc", "count", "pitch", "search"])
 
@@ -378,11 +395,12 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     gripper = _parse_gripper(read, read.table(data, "gripper", required=False), scale_length)
     motion = _parse_motion(read, read.table(data, "motion", required=False), scale_length, scale_angle)
     place = dict(read.table(data, "place", required=False))
-    place_xyz = place_abc = None
+    place_xyz = place_abc = rack = None
     if place or "place" in raw:
         place_xyz = tuple(x * scale_length for x in read.vector(place, "xyz", "place.xyz", 3))
         place_abc = tuple(x * scale_angle for x in read.vector(place, "abc", "place.abc", 3, default=(0.0, 0.0, 0.0)))
-        read.no_more(place, "place", ["xyz", "abc"])
+        rack = _parse_rack(read, place, scale_length)
+        read.no_more(place, "place", ["xyz", "abc", "count", "pitch"])
 
     read.no_more(data, "", ["name", "robot", "config", "objective", "min_margin", "tool", "box", "lift", "scene", "gripper", "motion", "place"])
     L, A = scale_length, scale_angle
@@ -408,6 +426,7 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
         place_abc=place_abc,
         box_search=search,
         source=source,
+        rack=rack,
     )
     _check_magnitudes(task, read)
     _check_geometry(task, read)
@@ -423,7 +442,8 @@ def _check_magnitudes(task: Task, read: _Reader) -> None:
     """Refuse numbers that are finite but no cell has (they overflow in later arithmetic)."""
     sc, g = task.scene, task.gripper
     lengths = {"tool.xyz": task.tool_xyz, "box.xyz": task.box_xyz, "box.pitch": task.pitch, "lift.height": (task.lift_height,),
-               "place.xyz": task.place_xyz or (), "gripper.body": g.body, "scene.pedestal": sc.pedestal or ()}  # fmt: skip
+               "place.xyz": task.place_xyz or (),
+               "place.pitch": () if task.rack is None else task.rack.pitch, "gripper.body": g.body, "scene.pedestal": sc.pedestal or ()}  # fmt: skip
     lengths |= {f"scene.{k}": (getattr(sc, k),) for k in ("tube_radius", "tube_height", "wall_height", "wall_margin", "clearance")}
     lengths |= {f"gripper.{k}": (getattr(g, k),) for k in ("finger_length", "finger_width", "finger_thickness", "stroke", "grip_depth")}
     angles = {"tool.abc": task.tool_abc, "box.abc": task.box_abc, "lift.alpha": (task.lift_alpha,), "place.abc": task.place_abc or (), "min_margin": (task.min_margin,)}
@@ -449,9 +469,14 @@ def _check_geometry(task: Task, read: _Reader) -> None:
                         f"(tube_radius {sc.tube_radius * 1e3:g} mm + clearance {sc.clearance * 1e3:g} mm)")  # fmt: skip
     if sc.wall_height > sc.tube_height:
         raise read.fail("scene.wall_height", f"{sc.wall_height * 1e3:g} mm: walls higher than the tubes (tube_height {sc.tube_height * 1e3:g} mm) hide them from the gripper")
-    pitch = min(task.pitch[i] for i in range(2) if task.count[i] > 1) if max(task.count) > 1 else math.inf
-    if pitch < 2 * sc.tube_radius + sc.clearance:
-        raise read.fail("box.pitch", f"{pitch * 1e3:g} mm: tubes of radius {sc.tube_radius * 1e3:g} mm overlap or touch (clearance {sc.clearance * 1e3:g} mm)")
+    grids = [("box", task.count, task.pitch)] + ([] if task.rack is None else [("place", task.rack.count, task.rack.pitch)])
+    for name, count, pitches in grids:
+        pitch = min(pitches[i] for i in range(2) if count[i] > 1) if max(count) > 1 else math.inf
+        if pitch < 2 * sc.tube_radius + sc.clearance:
+            raise read.fail(f"{name}.pitch", f"{pitch * 1e3:g} mm: tubes of radius {sc.tube_radius * 1e3:g} mm overlap or touch (clearance {sc.clearance * 1e3:g} mm)")
+    if task.rack is not None and task.rack.count[0] * task.rack.count[1] < task.n_points:
+        raise read.fail("place.count", f"the rack has {task.rack.count[0]} x {task.rack.count[1]} slots, fewer than the box's "
+                        f"{task.count[0]} x {task.count[1]} tubes (grid point n goes into slot n)")  # fmt: skip
     if g.grip_depth > sc.tube_height:
         raise read.fail("gripper.grip_depth", f"{g.grip_depth * 1e3:g} mm is deeper than the tube ({sc.tube_height * 1e3:g} mm)")
     if g.grip_depth + sc.clearance > g.finger_length:
@@ -478,6 +503,27 @@ _MOTION_KEYS = {  # key: (unit factor: L lengths, A angles, 1 seconds, 0.01 perc
     "wrist_singularity": ("A", None),
 }
 _GRIPPER_KEYS = ["body", "finger_length", "finger_width", "finger_thickness", "stroke", "grip_depth"]
+
+
+def _grid(read: _Reader, table: dict, name: str) -> tuple[tuple[int, int], tuple[float, float]]:
+    """A grid's ``count`` and ``pitch`` (file units) from ``table`` ([box] or a rack's [place])."""
+    if "count" not in table:
+        raise read.fail(f"{name}.count", "missing required key (an array of 2 integers >= 1)")
+    count_value = table.pop("count")
+    if not isinstance(count_value, list) or len(count_value) != 2:
+        raise read.fail(f"{name}.count", f"expected an array of 2 integers >= 1, got {_kind(count_value)}")
+    count = tuple(read._integer(c, f"{name}.count[{i}]", 1, MAX_POINTS) for i, c in enumerate(count_value))
+    if count[0] * count[1] > MAX_POINTS:
+        raise read.fail(f"{name}.count", f"{count[0]} x {count[1]} = {count[0] * count[1]} points; at most {MAX_POINTS} accepted")
+    return count, read.vector(table, "pitch", f"{name}.pitch", 2, positive=True)
+
+
+def _parse_rack(read: _Reader, place: dict, L: float) -> Rack | None:
+    """The rack of a [place] that has ``count`` and ``pitch`` (None for a single drop-off pose)."""
+    if "count" not in place and "pitch" not in place:
+        return None
+    count, pitch = _grid(read, place, "place")
+    return Rack(count, tuple(x * L for x in pitch))
 
 
 def _parse_search(read: _Reader, table: dict, L: float, A: float) -> BoxSearch:

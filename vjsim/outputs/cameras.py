@@ -1,7 +1,7 @@
 """Camera presets of the film, as data (names for the command line, views for the renderer).
 
 ``(azimuth, elevation)`` [deg] of MuJoCo's free camera; ``frame`` what it frames: ``cell`` the robot
-and the box, ``box`` the box from above, ``tcp`` follows the TCP at a fixed distance.
+and the box (and a rack), ``box`` the box (and a rack) from above, ``tcp`` follows the TCP at a fixed distance.
 """
 
 from __future__ import annotations

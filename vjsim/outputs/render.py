@@ -152,6 +152,9 @@ class Film:
         configure_model(model, options.width, options.height)
         self.screen = Offscreen(model, options.width, options.height)
         self.changed: set[tuple[mujoco.mjtObj, int]] = set()  # tube meshes or texture to upload before the next frame
+        self.placed = np.ones(0 if cell.drawn_rack is None else cell.task.n_points, dtype=bool)  # the rack's, as compiled: shown
+        for index in range(len(self.placed)):  # a rack fills as the film goes
+            self.show_placed(index, False)
         self.data = mujoco.MjData(model)
         self.carried_visual = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "carried_tube_visual")
         self.camera = self._camera(options.camera)
@@ -161,11 +164,13 @@ class Film:
         self._lines: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
     def _camera(self, preset: str) -> mujoco.MjvCamera:
-        """Presets framing the robot (base to shoulder) and the box: iso, top, side; follow tracks the TCP."""
+        """Presets framing the robot (base to shoulder) and the box (and a rack): iso, top, side; follow tracks the TCP."""
         task, robot = self.cell.task, self.cell.robot
-        C = task.T_base_box
-        size = np.array([(task.count[0] - 1) * task.pitch[0], (task.count[1] - 1) * task.pitch[1]])
-        corners = np.array([[x, y, 0.0, 1.0] for x in (0.0, size[0]) for y in (0.0, size[1])]) @ C.T
+        corners = []
+        for grid, C in zip(self.cell.grids, self.cell.grid_frames):
+            size = (np.array(grid.count) - 1) * np.array(grid.pitch)
+            corners.append(np.array([[x, y, 0.0, 1.0] for x in (0.0, size[0]) for y in (0.0, size[1])]) @ C.T)
+        corners = np.vstack(corners)
         points = np.vstack([corners[:, :3], [[0.0, 0.0, 0.0], [0.0, 0.0, robot.opw.c1 + 0.5 * robot.opw.c2]]])
         if preset not in CAMERAS:
             raise InputError(f"unknown camera {preset!r}; available: {', '.join(CAMERAS)}", key="camera")
@@ -243,10 +248,19 @@ class Film:
             drawn = self.cell.drawn_tubes
             self.changed.add((drawn.upload, drawn.show(self.cell.model, index, visible)))
 
+    def show_placed(self, index: int, visible: bool) -> None:
+        """Show or hide the tube of a grid point in its rack slot (a re-rack task's)."""
+        if len(self.placed) and self.placed[index] != visible:
+            self.placed[index] = visible
+            drawn = self.cell.drawn_rack
+            self.changed.add((drawn.upload, drawn.show(self.cell.model, index, visible)))
+
     def close(self) -> None:
         """Free the OpenGL context, and show every tube of the cell again (another film may start on it)."""
         self.screen.close()
-        self.cell.drawn_tubes.restore(self.cell.model)
+        for drawn in (self.cell.drawn_tubes, self.cell.drawn_rack):
+            if drawn is not None:
+                drawn.restore(self.cell.model)
 
 
 class Lettering:
@@ -289,13 +303,15 @@ class Lettering:
 @dataclass
 class _Shot:
     """One frame: joint values, carried tube pose (or None), its grid point, whether that
-    point's tube has left the box yet, and the fingers' opening [m]."""
+    point's tube has left the box yet, the fingers' opening [m], and whether the tube stands in
+    its rack slot yet (a re-rack task's)."""
 
     q: np.ndarray
     tube: tuple[np.ndarray, np.ndarray] | None
     point: int
     gripped: bool
     opening: float = 0.0
+    placed: bool = False
 
 
 def _filmed(motion: Trajectory, options: RenderOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -330,16 +346,17 @@ def plan_shots(sequence: MotionSequence, cell: CellModel, options: RenderOptions
             if index in selected:
                 shots.append(_Shot(q, None, index, False, opened))
             continue
-        gripped = False
+        gripped = placed = False
         for motion in moves.cycle.motions:
             gripped |= motion.holding
+            placed |= motion.motion == "withdraw"
             if index >= first and not shots:
                 shots.append(_Shot(motion.q[0], None, index, False, opened))
             if index in selected:
                 frames, T_tcp, opening = _filmed(motion, options)
                 tubes = cell.tube_poses(T_tcp) if motion.holding else None
                 for k, qk in enumerate(frames):
-                    shots.append(_Shot(qk, None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped, float(opening[k])))
+                    shots.append(_Shot(qk, None if tubes is None else (tubes[0][k], tubes[1][k]), index, gripped, float(opening[k]), placed))
             q = motion.q[-1]
     if len(shots) > options.max_frames:
         keep = np.unique(np.linspace(0, len(shots) - 1, options.max_frames).round().astype(int))
@@ -474,10 +491,13 @@ def _shoot(job: tuple[list[Path], RenderOptions, list[_Shot]], program: Program,
             for n, shot in enumerate(shots):
                 if _STOPPED.is_set():
                     raise KeyboardInterrupt
-                for index in range(done, shot.point):  # unloaded: passed tubes leave the box, failed ones stay, red
-                    film.show_tube(index, statuses[index] != PASSED or not program.points[index].admissible)
+                for index in range(done, shot.point):  # unloaded: passed tubes leave the box (for their rack slot), failed ones stay, red
+                    unloaded = statuses[index] == PASSED and program.points[index].admissible
+                    film.show_tube(index, not unloaded)
+                    film.show_placed(index, unloaded)
                 done = max(done, shot.point)
                 film.show_tube(shot.point, not shot.gripped)
+                film.show_placed(shot.point, shot.placed)
                 image = film.frame(shot.q, shot.tube, _overlay(program, statuses, shot.point), n / max(len(shots) - 1, 1), statuses[shot.point], shot.opening)
                 writer.append_data(image)
                 first = image if first is None else first

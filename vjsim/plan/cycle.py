@@ -4,7 +4,10 @@ Per admissible grid point: PTP **approach** to the lift top (from the previous p
 the first from the robot's home) with the fingers open, LIN **descend** to the tube, **grip**
 (the fingers close on it), LIN **lift** with α interpolated linearly from α0 to α1 as the
 controller does, PTP to the drop-off (**place**), and **release** (the fingers open; the tube is
-gone). After the last point a PTP **retreat** returns home. Each PTP passes through the program's
+gone). In a re-rack task the place PTP goes to the top of the point's rack slot, a LIN **insert**
+takes the tube down into the slot (the slot's own lift, run backwards, α interpolated), the
+fingers **release** it there, and a LIN **withdraw** brings the open fingers up again: the tube
+stands in the rack from then on. After the last point a PTP **retreat** returns home. Each PTP passes through the program's
 via points, if any (:mod:`vjsim.cell.transfers`): one rest-to-rest PTP motion per leg, as a
 controller runs a chain of PTPs with ``FINE`` (exact) stops.
 
@@ -111,6 +114,7 @@ class CyclePlanner:
         self.sample_time = sample_time
         self.reach = np.asarray(reach, dtype=float)
         self.geometry = geometry
+        self.rack_geometry = None if task.rack is None else LiftGeometry.from_task(task.rack_task())
         self.T_flange_tcp = task.T_flange_tcp
         self.stroke = task.gripper.stroke
 
@@ -147,27 +151,32 @@ class CyclePlanner:
 
         return at(np.linspace(0.0, 1.0, max(int(np.ceil(abs(end - start) / self.step)), int(self._pieces(duration)), 1) + 1))
 
-    def lift_profile(self, point: ProgramPoint) -> Profile:
-        """The LIN timing of a point's lift (and descent): :func:`lift_profile`."""
-        return lift_profile(self.task, point.alpha[1] - point.alpha[0])
-
     def lift_path(self, index: int, point: ProgramPoint, reverse: bool = False) -> Trajectory:
         """The LIN lift of a point (or, ``reverse``, the descent along it), first sampled by ``step``
         of its height plus its α turn at joint 6's reach, and at the optimiser's samples. Its lift
         fraction λ follows the LIN profile (the descent's is 1 − λ)."""
-        return self._solved([_Lin(self, index, point, self.lift_timing(point), reverse)])[0]
+        return self._solved([self._lin("descend" if reverse else "lift", index, point)])[0]
+
+    def _lin(self, motion: str, index: int, point: ProgramPoint) -> _Lin:
+        """The LIN ``motion`` of a point: its ``lift`` or ``descend`` along the box's lift, its
+        ``insert`` or ``withdraw`` along its rack slot's (slot ``index``)."""
+        if motion in ("lift", "descend"):
+            return _Lin(self, motion, self.geometry, index, point.alpha, point.config, point.q[0], self.lift_timing(point.alpha))
+        rack = point.rack
+        return _Lin(self, motion, self.rack_geometry, index, rack.alpha, rack.config, rack.q[0], self.lift_timing(rack.alpha))
 
     def _solved(self, lins: list[_Lin], samplings: list[np.ndarray] | None = None) -> list[Trajectory]:
         """The LIN motions ``lins`` at ``samplings`` (default: their first), their joint values solved in one call of the IK."""
         firsts = [lin.first() for lin in lins] if samplings is None else samplings
         poses = [lin.poses(s) for lin, s in zip(lins, firsts)]
-        q, v = self.robot.ik_virtual(np.concatenate([T for _, T in poses]) @ self.geometry.T_tcp_flange, np.concatenate([np.full(len(s), lin.point.config) for lin, s in zip(lins, firsts)]))
+        q, v = self.robot.ik_virtual(np.concatenate([T for _, T in poses]) @ self.geometry.T_tcp_flange, np.concatenate([np.full(len(s), lin.config) for lin, s in zip(lins, firsts)]))
         cuts = np.cumsum([0] + [len(s) for s in firsts])
         return [lin.trajectory(s, lam, T, q[a:b], v[a:b]) for lin, s, (lam, T), a, b in zip(lins, firsts, poses, cuts[:-1], cuts[1:])]
 
-    def lift_timing(self, point: ProgramPoint) -> tuple[Profile, np.ndarray]:
-        """A point's LIN profile and the fractions of its duration at the optimiser's samples."""
-        profile = self.lift_profile(point)
+    def lift_timing(self, alpha: tuple[float, float]) -> tuple[Profile, np.ndarray]:
+        """The LIN profile of a lift from α0 to α1 (``alpha`` [rad], :func:`lift_profile`) and the
+        fractions of its duration at the optimiser's samples."""
+        profile = lift_profile(self.task, alpha[1] - alpha[0])
         return profile, self.sample_fractions(profile)
 
     def sample_fractions(self, profile: Profile) -> np.ndarray:
@@ -202,20 +211,27 @@ class CyclePlanner:
         """:meth:`plan_point` of the admissible grid points ``indices`` with ``points`` in turn, each
         from where the one before ends, the first from ``q_prev``; the lifts and descents of all
         solved in one call of the IK (whose cost on a few poses is mostly the call's)."""
-        timings = [self.lift_timing(point) for point in points]
-        paths = self._solved([_Lin(self, index, point, timing, reverse) for index, point, timing in zip(indices, points, timings) for reverse in (False, True)])
+        names = LIN_MOTIONS[: 4 if self.rack_geometry is not None else 2]
+        lins = [self._lin(motion, index, point) for index, point in zip(indices, points) for motion in names]
+        paths = iter(self._solved(lins))
         cycles = []
-        for point, timing, lift, descend in zip(points, timings, paths[0::2], paths[1::2]):
-            cycles.append(self._cycle(point, timing, lift, descend, q_prev))
+        for point, lin in zip(points, lins[:: len(names)]):
+            cycles.append(self._cycle(point, lin.exact, {motion: next(paths) for motion in names}, q_prev))
             q_prev = cycles[-1].motions[-1].q[-1]
         return cycles
 
-    def _cycle(self, point: ProgramPoint, timing: tuple[Profile, np.ndarray], lift: Trajectory, descend: Trajectory, q_prev: np.ndarray) -> PointCycle:
-        """A point's cycle around its lift and descent (:meth:`plan_point`)."""
+    def _cycle(self, point: ProgramPoint, exact: np.ndarray, lins: dict[str, Trajectory], q_prev: np.ndarray) -> PointCycle:
+        """A point's cycle around its LIN motions ``lins`` (by name, :data:`LIN_MOTIONS`; ``exact``
+        the fractions of the lift's duration at the optimiser's samples; :meth:`plan_point`)."""
+        lift = lins["lift"]
         grip = self.fingers("grip", lift.q[0], lift.T_tcp[0], self.stroke, 0.0, seat=0.0)
-        motions = [*self.chain("approach", [q_prev, *point.via_approach, point.q[-1]], holding=False, opening=self.stroke), descend, grip, lift]
-        cycle = PointCycle(motions, lift, np.searchsorted(lift.s, timing[1]), self.robot)
-        if self.task.T_base_place is not None:
+        motions = [*self.chain("approach", [q_prev, *point.via_approach, point.q[-1]], holding=False, opening=self.stroke), lins["descend"], grip, lift]
+        cycle = PointCycle(motions, lift, np.searchsorted(lift.s, exact), self.robot)
+        if "insert" in lins:  # into its rack slot, and up again
+            insert = lins["insert"]
+            place = self.chain("place", [lift.q[-1], *point.via_place, insert.q[0]], holding=True, opening=0.0)
+            motions += [*place, insert, self.fingers("release", insert.q[-1], insert.T_tcp[-1], 0.0, self.stroke, seat=0.0), lins["withdraw"]]
+        elif self.task.T_base_place is not None:
             q_place, v = self.drop_off(point, lift.q[-1])
             if v == 0.0:
                 place = self.chain("place", [lift.q[-1], *point.via_place, q_place], holding=True, opening=0.0)
@@ -229,7 +245,10 @@ class CyclePlanner:
 
     def drop_off(self, point: ProgramPoint, q_top: np.ndarray) -> tuple[np.ndarray, float]:
         """The joint values ``(6,)`` [rad] at the task's drop-off in the point's configuration,
-        nearest the lift top ``q_top``, and the virtual joint there [m] (0: reachable)."""
+        nearest the lift top ``q_top``, and the virtual joint there [m] (0: reachable); in a re-rack
+        task the top of the point's rack slot lift (reachable: the optimiser solved it)."""
+        if point.rack is not None:
+            return point.rack.q[-1], 0.0
         return self.robot.solve_near(self.task.T_base_place @ self.geometry.T_tcp_flange, point.config, q_top)
 
     def _even(self, profile: Profile, n: int) -> np.ndarray:
@@ -250,18 +269,29 @@ class CyclePlanner:
         return [replace(leg, start=start + leg.start) for leg in legs]
 
 
-class _Lin:
-    """A point's LIN lift (or, ``reverse``, its descent) as a function of the fractions s of its
-    duration (:meth:`CyclePlanner.lift_path`): its TCP poses, then from their IK its trajectory."""
+LIN_MOTIONS = ("lift", "descend", "insert", "withdraw")
+"""A point's LIN motions: up and down its lift in the box, then (a re-rack task) down and up its rack slot's."""
 
-    def __init__(self, planner: CyclePlanner, index: int, point: ProgramPoint, timing: tuple[Profile, np.ndarray], reverse: bool):
-        self.planner, self.index, self.point, self.reverse = planner, index, point, reverse
+
+class _Lin:
+    """A LIN ``motion`` (:data:`LIN_MOTIONS`) as a function of the fractions s of its duration:
+    along grid point ``index``'s lift in ``geometry`` (the box's or the rack's) from α0 to α1
+    (``alpha`` [rad]) in slot ``config``, upwards (``lift``, ``withdraw``) or down (``descend``,
+    ``insert``), its joint values continuing the 2π branch of ``anchor`` ``(6,)`` [rad] (the
+    program's first sample of that lift): its TCP poses, then from their IK its trajectory. The
+    tube is held in ``lift`` and ``insert``, and stands beneath the open fingers in the others."""
+
+    def __init__(self, planner: CyclePlanner, motion: str, geometry: LiftGeometry, index: int, alpha: tuple[float, float], config: int, anchor: np.ndarray,
+                 timing: tuple[Profile, np.ndarray]):  # fmt: skip
+        self.planner, self.motion, self.geometry, self.index, self.alpha, self.config, self.anchor = planner, motion, geometry, index, alpha, config, anchor
+        self.reverse = motion in ("descend", "insert")
+        self.holding = motion in ("lift", "insert")
         self.profile, self.exact = timing
 
     def first(self) -> np.ndarray:
         """The first sampling ``(n,)``: even by ``step`` of the height plus the α turn at joint 6's
         reach, and (the lift) the optimiser's samples exactly (even samples that nearly coincide give way)."""
-        planner, (a0, a1) = self.planner, self.point.alpha
+        planner, (a0, a1) = self.planner, self.alpha
         n = max(int(np.ceil((planner.task.lift_height + abs(a1 - a0) * planner.reach[-1]) / planner.step)), 1)
         s = planner._even(self.profile, n)
         if not self.reverse:
@@ -275,17 +305,15 @@ class _Lin:
         lam = 1.0 - sigma if self.reverse else sigma
         lam[s == 1.0] = 0.0 if self.reverse else 1.0  # the ends exactly where the program's samples are
         lam[s == 0.0] = 1.0 if self.reverse else 0.0
-        a0, a1 = self.point.alpha
-        return lam, self.planner.geometry.tcp_poses(np.array(self.index), a0 + lam * (a1 - a0), lam)
+        a0, a1 = self.alpha
+        return lam, self.geometry.tcp_poses(np.array(self.index), a0 + lam * (a1 - a0), lam)
 
     def trajectory(self, s: np.ndarray, lam: np.ndarray, T_tcp: np.ndarray, q: np.ndarray, v: np.ndarray) -> Trajectory:
         """The motion at ``s`` from its :meth:`poses` and their IK, joint values ``q`` ``(n, 6)`` [rad] and virtual joint ``v`` ``(n,)`` [m]."""
-        planner, point, duration = self.planner, self.point, self.profile.duration
-        q = unwrap(np.concatenate([point.q[:1], q]), axis=0)[1:]  # continue from the program's branch
-        dt = np.diff(s) * duration
-        if self.reverse:
-            return Trajectory("descend", "LIN", q, T_tcp, dt, False, np.full(len(s), planner.stroke), point.config, v, s=s, resample=self, duration=duration)
-        return Trajectory("lift", "LIN", q, T_tcp, dt, True, np.zeros(len(s)), point.config, v, seat=lam * planner.task.lift_height, s=s, resample=self, duration=duration)
+        planner, duration = self.planner, self.profile.duration
+        q = unwrap(np.concatenate([self.anchor[None], q]), axis=0)[1:]  # continue from the program's branch
+        opening, seat = (np.zeros(len(s)), lam * planner.task.lift_height) if self.holding else (np.full(len(s), planner.stroke), None)
+        return Trajectory(self.motion, "LIN", q, T_tcp, np.diff(s) * duration, self.holding, opening, self.config, v, seat=seat, s=s, resample=self, duration=duration)
 
     def __call__(self, s: np.ndarray) -> Trajectory:
         """The motion sampled at ``s`` ``(n,)`` (a LIN trajectory's ``resample``)."""

@@ -5,7 +5,8 @@ point. ``objective = "cycle_time"`` chooses, point by point in unload order, amo
 that are admissible and keep the task's ``min_margin``, the one whose cycle is shortest from where
 the previous point's cycle ended: the PTP approach to its top, the descent and the lift (their α
 turn costs time at the orientation limits), the grip, and the PTP to the drop-off and the
-release where the task has one (the α at the top sets how far A6 — and A4 — travel). The
+release where the task has one (the α at the top sets how far A6 — and A4 — travel), and a rack's
+descent and withdrawal. The
 candidates are the margin-optimal lift and constant-α lifts every :data:`CANDIDATE_STEP`; where
 none keeps the margin, the margin-optimal lift stays. Durations are the controller's profiles
 (:mod:`vjsim.plan.cycle`, :mod:`vjsim.plan.motion`), so the choice is the replay's timing.
@@ -22,7 +23,7 @@ from .cycle import CyclePlanner, lift_profile, ptp_limits
 from .lift import LiftGeometry
 from .motion import path_durations
 from .optimize import GridSolution, evaluate, replace_results
-from .program import Program
+from .program import Program, RackLift
 
 CANDIDATE_STEP = np.radians(10.0)
 
@@ -39,9 +40,11 @@ def ptp_durations(task: Task, robot: Robot, delta: np.ndarray) -> np.ndarray:
     return path_durations(delta, *ptp_limits(task, robot))
 
 
-def fastest_lifts(task: Task, robot: Robot, geometry: LiftGeometry, solution: GridSolution) -> GridSolution:
+def fastest_lifts(task: Task, robot: Robot, geometry: LiftGeometry, solution: GridSolution, racks: list[RackLift] | None = None) -> GridSolution:
     """``solution`` (the margin-optimal lifts) with each admissible point's lift replaced by the
-    candidate of shortest cycle (see the module docstring); inadmissible points keep theirs."""
+    candidate of shortest cycle (see the module docstring); inadmissible points keep theirs.
+    ``racks``: a re-rack task's slot lifts (the transfer ends at the slot's top, and the cycle
+    goes down into it and up again)."""
     P = task.n_points
     grid = np.arange(-np.pi, np.pi, CANDIDATE_STEP)
     n = len(grid) + 1
@@ -63,7 +66,10 @@ def fastest_lifts(task: Task, robot: Robot, geometry: LiftGeometry, solution: Gr
         lin = np.array([lift_profile(task, t).duration for t in turn])
         seconds = ptp_durations(task, robot, tops - q_prev) + 2.0 * lin + m.grip_time
         ends = tops
-        if T_place is not None:
+        if racks is not None:
+            ends = np.broadcast_to(racks[i].q[-1], tops.shape)
+            seconds += ptp_durations(task, robot, ends - tops) + 2.0 * lift_profile(task, racks[i].alpha[1] - racks[i].alpha[0]).duration + m.release_time
+        elif T_place is not None:
             ends = np.array([robot.solve_near(T_place, int(solution.config[i]), top)[0] for top in tops])
             seconds += ptp_durations(task, robot, ends - tops) + m.release_time
         best = int(np.argmin(seconds))

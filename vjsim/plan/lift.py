@@ -59,9 +59,11 @@ class FingerGeometry:
     height: float
 
     @classmethod
-    def from_task(cls, task: Task, stays: np.ndarray | None = None) -> FingerGeometry:
+    def from_task(cls, task: Task, stays: np.ndarray | None = None, filled: np.ndarray | None = None) -> FingerGeometry:
         """The fingers of ``task``; ``stays`` ``(P,)`` bool: the points whose tubes stay standing
-        (the optimiser rejected them) besides the later points'."""
+        (the optimiser rejected them) besides the later points'. A rack (:meth:`Task.rack_task`)
+        fills instead: ``filled`` ``(P,)`` bool, the slots that receive a tube; at slot n the tubes
+        stand in the filled slots before it."""
         g, sc = task.gripper, task.scene
         offset, half, near, rings = cls._reach(task)
         idx = task.grid_indices()
@@ -72,9 +74,13 @@ class FingerGeometry:
         other = idx[:, None, :] + steps[None]  # (P, K, 2)
         inside = np.all((other >= 0) & (other < np.array(task.count)), axis=-1)
         flat = other[..., 0] * task.count[1] + other[..., 1]
-        standing = flat > (idx[:, 0] * task.count[1] + idx[:, 1])[:, None]
-        if stays is not None:
-            standing |= np.asarray(stays)[np.where(inside, flat, 0)]
+        own = (idx[:, 0] * task.count[1] + idx[:, 1])[:, None]
+        if filled is not None:
+            standing = (flat < own) & np.asarray(filled)[np.where(inside, flat, 0)]
+        else:
+            standing = flat > own
+            if stays is not None:
+                standing |= np.asarray(stays)[np.where(inside, flat, 0)]
         neighbours = np.where((inside & standing)[..., None], steps * np.array(task.pitch), _FAR)
         position = idx * np.array(task.pitch)
         length = (np.array(task.count) - 1) * np.array(task.pitch)
@@ -196,7 +202,7 @@ class LiftGeometry:
         """The shortest time [s] ``(..., S − 1)`` between consecutive samples ``alpha`` ``(..., S)`` at
         lift fractions ``lam`` (default λ_i): at the programmed Cartesian speed, or the orientation
         speed for the tool's rotation, whichever is slower. The controller's profile
-        (:meth:`vjsim.plan.cycle.CyclePlanner.lift_profile`) is never faster, as it also accelerates."""
+        (:func:`vjsim.plan.cycle.lift_profile`) is never faster, as it also accelerates."""
         lam = self.lam if lam is None else lam
         return np.maximum(np.diff(lam) * self.height / self.motion.cp_speed, np.abs(np.diff(alpha, axis=-1)) / self.motion.ori_speed)
 

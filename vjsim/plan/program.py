@@ -41,6 +41,21 @@ NO_VIA.flags.writeable = False
 
 
 @dataclass(frozen=True)
+class RackLift:
+    """Where a re-rack task puts a grid point's tube: its rack slot's lift (:meth:`vjsim.model.task.Task.rack_task`),
+    ``config``, ``alpha`` (α0, α1) [rad] and ``q`` ``(S, 6)`` [rad] from in the slot (sample 0) to
+    the top; the tube goes down it backwards, then the open fingers come up it. ``admissible``
+    and ``margin`` [rad] as the optimiser judged it, ``reason`` why not (empty when admissible)."""
+
+    config: int
+    alpha: tuple[float, float]
+    q: np.ndarray
+    admissible: bool
+    margin: float
+    reason: str = ""
+
+
+@dataclass(frozen=True)
 class ProgramPoint:
     """One grid point's lift: ``poses`` ``(S, 4, 4)`` T_base_tcp [m] (sample 0 at the grid point)
     and ``q`` ``(S, 6)`` joint values to command [rad]; ``alpha`` (α0, α1) [rad]; ``slack`` max |v| [m];
@@ -53,7 +68,7 @@ class ProgramPoint:
     ``via_approach`` ``(k, 6)`` and ``via_place`` ``(k, 6)`` [rad] the joint values the PTP to the
     lift top and the PTP to the drop-off pass through (rest-to-rest, as the planner found them,
     :mod:`vjsim.cell.transfers`); ``transfer``: why the transfer cannot work, where it cannot (the point
-    is then not admissible)."""
+    is then not admissible); ``rack`` its slot's lift in a re-rack task (None otherwise)."""
 
     index: tuple[int, int]
     config: int
@@ -72,6 +87,7 @@ class ProgramPoint:
     via_approach: np.ndarray = field(default_factory=lambda: NO_VIA)
     via_place: np.ndarray = field(default_factory=lambda: NO_VIA)
     transfer: str = ""
+    rack: RackLift | None = None
 
     def reason(self, wrist_singularity: float) -> str:
         """Why the lift is not admissible, in words (empty when it is), from what the program holds
@@ -97,6 +113,8 @@ class ProgramPoint:
             parts.append("the lift crosses the wrist singularity (A5 = 0)")
         elif self.wrist < wrist_singularity:
             parts.append(f"the wrist bends only {np.degrees(self.wrist):.2f} deg at a sample, less than motion.wrist_singularity ({np.degrees(wrist_singularity):g} deg)")
+        if self.rack is not None and not self.rack.admissible:
+            parts.append(f"its rack slot cannot be filled: {self.rack.reason}")
         if self.transfer:
             parts.append(self.transfer)
         if not parts:
@@ -151,11 +169,16 @@ def program_to_dict(program: Program) -> dict[str, Any]:
                 "via_place": encode_array(p.via_place),
                 "transfer": p.transfer,
             }
+            | ({} if p.rack is None else {"rack": _rack_dict(p.rack)})
             for p in program.points
         ],
         "via_retreat": encode_array(program.via_retreat),
         "summary": {"points": len(program.points), "admissible": program.admissible, "admissible_before": program.admissible_before},
     }
+
+
+def _rack_dict(rack: RackLift) -> dict[str, Any]:
+    return {"config": rack.config, "alpha": list(rack.alpha), "q": encode_array(rack.q), "admissible": rack.admissible, "margin": rack.margin, "reason": rack.reason}
 
 
 def encode_array(array: np.ndarray) -> dict[str, Any]:
@@ -207,6 +230,8 @@ def check_commandable(program: Program, robot: Robot, source: str) -> None:
         _inside(robot, point.q, source, f"points[{i}].q", "sample")
         _inside(robot, point.via_approach, source, f"points[{i}].via_approach", "via point")
         _inside(robot, point.via_place, source, f"points[{i}].via_place", "via point")
+        if point.rack is not None:
+            _inside(robot, point.rack.q, source, f"points[{i}].rack.q", "sample")
         T = robot.fk(point.q) @ program.T_flange_tcp
         dp = np.linalg.norm(T[:, :3, 3] - point.poses[:, :3, 3], axis=-1).max()
         dr = np.abs(T[:, :3, :3] - point.poses[:, :3, :3]).max()
@@ -338,6 +363,7 @@ def read_program(path: str | Path) -> Program:
                 via_approach=_vias(raw, "via_approach", source, key, encoded),
                 via_place=_vias(raw, "via_place", source, key, encoded),
                 transfer=_text(raw.get("transfer", ""), source, key + "transfer"),
+                rack=None if task.rack is None else _rack(_field(raw, "rack", source, key), S, source, key + "rack.", encoded),
             )
         )
     summary = _field(data, "summary", source)
@@ -345,6 +371,20 @@ def read_program(path: str | Path) -> Program:
     if isinstance(before, bool) or not isinstance(before, int) or before < 0:
         raise InputError(f"expected a count, got {before!r}", source=source, key="summary.admissible_before")
     return Program(task, T_flange_tcp, points, before, _vias(data, "via_retreat", source, "", encoded))
+
+
+def _rack(raw: Any, S: int, source: str, key: str, encoded: bool) -> RackLift:
+    """A point's :class:`RackLift` (``key`` its prefix, ``points[i].rack.``)."""
+    if not isinstance(raw, dict):
+        raise InputError("expected an object", source=source, key=key[:-1])
+    config, admissible = _field(raw, "config", source, key), _field(raw, "admissible", source, key)
+    if isinstance(config, bool) or config not in range(8):
+        raise InputError(f"expected an integer 0..7, got {config!r}", source=source, key=key + "config")
+    if not isinstance(admissible, bool):
+        raise InputError(f"expected true or false, got {admissible!r}", source=source, key=key + "admissible")
+    alpha = _array(_field(raw, "alpha", source, key), (2,), source, key + "alpha")
+    return RackLift(config, (float(alpha[0]), float(alpha[1])), _array(_field(raw, "q", source, key), (S, 6), source, key + "q", encoded), admissible,
+                    _scalar(_field(raw, "margin", source, key), source, key + "margin"), _text(raw.get("reason", ""), source, key + "reason"))  # fmt: skip
 
 
 def _vias(data: dict, name: str, source: str, prefix: str, encoded: bool) -> np.ndarray:

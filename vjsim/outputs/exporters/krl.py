@@ -29,7 +29,7 @@ import numpy as np
 from ...model.geometry import inverse, matrix_to_abc, wrap_angle
 from ...model.robots import Robot
 from .sequence import MotionSequence, moves_of
-from .text import fixed, header, identifier
+from .text import fixed, header, identifier, point_title
 
 if TYPE_CHECKING:
     from . import ExportOptions
@@ -81,6 +81,7 @@ def _frame(T: np.ndarray) -> str:
 
 # a PTP's target by its motion (KRL names: at most 24 characters; a via point adds its number)
 _PTP_NAMES = {"approach": "TOP", "place": "PLACE"}
+_LIN_NAMES = {"descend": "PICK", "lift": "TOP", "insert": "SLOT", "withdraw": "OVER"}  # a LIN's E6POS by its motion (its end)
 
 
 def _pos(T: np.ndarray, st: tuple[int, int] | None) -> str:
@@ -121,15 +122,14 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
             src.append(f"; point ({k}, {l}) left out: not admissible ({reasons[i]})")
             continue
         tag = f"G{k}_{l}"
-        src.append(f"; ---- grid point ({k}, {l}): alpha {np.degrees(point.alpha[0]):.3f} -> {np.degrees(point.alpha[1]):.3f} deg, "
-                   f"config {point.config}, margin {np.degrees(point.margin):.2f} deg")  # fmt: skip
+        src.append(f"; ---- {point_title(point, i, task.rack and task.rack.count)}")
         for mv in moves.moves():
             if mv.kind == "PTP":
                 target = f"{tag}_{_PTP_NAMES[mv.motion]}{'' if mv.via is None else mv.via}_AX"
                 dat.append(f"DECL E6AXIS {target} = {_axis(mv.q)}")
                 src.append(f"PTP {target}")
             elif mv.kind == "LIN":
-                target = f"{tag}_{'PICK' if mv.motion == 'descend' else 'TOP'}"
+                target = f"{tag}_{_LIN_NAMES[mv.motion]}"
                 dat.append(f"DECL E6POS {target} = {_pos(T_ref @ mv.T, status_turn(robot, mv.q) if kuka else None)}")
                 src.append(f"LIN {target}")
             else:

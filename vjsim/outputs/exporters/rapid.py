@@ -37,7 +37,7 @@ from scipy.spatial.transform import Rotation
 from ...model.kinematics import configuration_geometry
 from ...model.robots import Robot
 from .sequence import MotionSequence, check_unambiguous, moves_of
-from .text import fixed, header, identifier
+from .text import fixed, header, identifier, point_title
 
 if TYPE_CHECKING:
     from . import ExportOptions
@@ -84,7 +84,7 @@ def _joints(robot: Robot, q: np.ndarray) -> str:
 
 
 _PTP_NAMES = {"approach": "top", "place": "place"}  # a PTP's jointtarget by its motion (a via point adds its number)
-_LIN_NAMES = {"descend": "pick", "lift": "top"}
+_LIN_NAMES = {"descend": "pick", "lift": "top", "insert": "slot", "withdraw": "over"}
 
 
 def program_name(text: str) -> str:
@@ -127,7 +127,7 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
             main.append(f"    ! point ({k}, {l}) left out: not admissible ({reasons[i]})")
             continue
         tag = f"g{k}_{l}"
-        main.append(f"    ! grid point ({k}, {l}): alpha {np.degrees(point.alpha[0]):.3f} -> {np.degrees(point.alpha[1]):.3f} deg, margin {np.degrees(point.margin):.2f} deg")
+        main.append(f"    ! {point_title(point, i, task.rack and task.rack.count)}")
         for mv in moves.moves():
             if mv.kind == "PTP":
                 main.append(ptp(f"{tag}_{_PTP_NAMES[mv.motion]}{'' if mv.via is None else mv.via}_j", mv.q, mv.duration))

@@ -76,7 +76,7 @@ def _frame_lines(register: str, T: np.ndarray) -> list[str]:
 
 
 _PTP_NAMES = {"approach": "TOP", "place": "PLACE"}  # a PTP's position by its motion (a via point adds its number)
-_LIN_NAMES = {"descend": "PICK", "lift": "LIFT"}
+_LIN_NAMES = {"descend": "PICK", "lift": "LIFT", "insert": "SLOT", "withdraw": "OVER"}
 
 
 def program_name(text: str) -> str:
