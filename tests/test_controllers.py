@@ -2,6 +2,7 @@
 program: positions, orientations, configuration data that select exactly the program's joint
 values through the robot's IK, the controllers' joint conventions, the validated speeds."""
 
+import dataclasses
 import re
 
 import mujoco
@@ -21,7 +22,7 @@ from vjsim.model.task import parse_task_text
 from vjsim.outputs.exporters import ExportOptions, default_format, export_program
 from vjsim.outputs.exporters.rapid import confdata
 from vjsim.outputs.exporters.sequence import check_unambiguous
-from vjsim.plan.program import write_program
+from vjsim.plan.program import check_commandable, write_program
 
 ABB = """name = "abb-cell"
 robot = "irb2400"
@@ -29,14 +30,14 @@ robot = "irb2400"
 xyz = [120.0, 0.0, 100.0]
 abc = [10.0, 0.0, 0.0]
 [box]
-xyz = [900.0, -60.0, 300.0]
+xyz = [1000.0, -60.0, 600.0]
 abc = [5.0, 0.0, 0.0]
 count = [3, 3]
 pitch = [60.0, 60.0]
 [lift]
 height = 100.0
 [place]
-xyz = [300.0, 700.0, 400.0]
+xyz = [500.0, 800.0, 800.0]
 abc = [0.0, 0.0, 180.0]
 [motion]
 cp_speed = 180.0
@@ -285,7 +286,7 @@ def test_configuration_data_that_select_two_solutions_are_refused(programs):
     program, robot, _ = programs["irb2400"]
     q = program.points[0].q[0]
     check_unambiguous(robot, q, lambda s: confdata(robot, s), "pick", "points[0]")
-    with pytest.raises(InputError, match=r"points\[0\]: pick: the configuration data 0 also select the joint values \(.*, -358.953\) deg"):
+    with pytest.raises(InputError, match=r"points\[0\]: pick: the configuration data 0 also select the joint values \(.*, -358.601\) deg"):
         check_unambiguous(robot, q, robot.configuration, "pick", "points[0]")
 
 
@@ -297,3 +298,28 @@ def test_cli_default_formats_by_vendor(tmp_path, programs):
         write_report(programs[name][2], tmp_path / f"{name}.report.json")
         assert main(["export", str(path), "--report", str(tmp_path / f"{name}.report.json"), "--out", str(tmp_path / name)]) == 0
         assert [p.name for p in (tmp_path / name).iterdir()] == [expected.replace("-", "_")]
+
+
+def test_the_irb2400_limits_bound_its_controller_axes(programs):
+    """ABB's axis-3 range (+65/-60 deg) bounds the controller's axis 3, which RAPID gets as q3 + q2:
+    a pose whose model q3 lies inside it but whose axis 3 does not is outside the limits. The
+    cell this test used before put axis 3 at 73.5 deg at its drop-off and up to 66.6 deg in three
+    lifts (exported as they were); now those lifts are not admissible, naming the limit, and a
+    program forced to keep them fails its proof and its export there, naming the controller's axis."""
+    program, robot, _ = programs["irb2400"]
+    assert all(robot.inside(p.q).all() for p in program.points)
+    q = np.radians([0.0, 60.0, 60.0, 0.0, 30.0, 0.0])  # model q3 60 deg, the controller's axis 3 at 120 deg
+    lower, upper = robot.joint_ranges()
+    assert np.all((q >= lower) & (q <= upper)) and not robot.inside(q)
+    assert np.degrees(robot.limited(q))[2] == pytest.approx(120.0)
+    old = parse_task_text(ABB.replace("[1000.0, -60.0, 600.0]", "[900.0, -60.0, 300.0]"), "old.toml")
+    before = optimize_task(old, robot).program
+    rejected = [p for p in before.points if not p.admissible]
+    assert len(rejected) == 3 and all("a joint limit violated" in p.reason(old.motion.wrist_singularity) for p in rejected)
+    forced = dataclasses.replace(before, points=[dataclasses.replace(p, admissible=True) for p in before.points])
+    replay = replay_program(forced, robot)
+    failure = next(f for r in replay.points for f in r.failures if f.check == "joint_limit")
+    assert "A3 (as the controller counts it: A3 + A2)" in failure.detail and failure.motion in ("descend", "lift")
+    with pytest.raises(InputError, match=r"A3 = 6\d\.\d+ deg at sample \d+ is outside the robot's limits \[-60, 65\]"):
+        check_commandable(forced, robot, "forced.json")
+

@@ -11,12 +11,13 @@ from vjsim.model.urdf import chain_fk, read_macro
 
 
 def _assert_site_is_fk(model, robot, samples: int = 300, tolerance: float = 1e-9):
-    """The model's joint ranges are the robot's limits and its attachment_site is Robot.fk within
+    """The model's joint ranges hold the robot's limits (:meth:`Robot.joint_ranges`: the limits
+    themselves, or a coupled axis 3's hull) and its attachment_site is Robot.fk within
     ``tolerance`` (m, and rotation matrix entries) over random q."""
     data = mujoco.MjData(model)
     site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "attachment_site")
     joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j}") for j in range(1, 7)]
-    assert np.allclose(model.jnt_range[joints], np.stack([robot.lower, robot.upper], axis=-1), rtol=0, atol=tolerance)
+    assert np.allclose(model.jnt_range[joints], np.stack(robot.joint_ranges(), axis=-1), rtol=0, atol=tolerance)
     for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, size=(samples, 6)):
         data.qpos[model.jnt_qposadr[joints]] = q
         mujoco.mj_kinematics(model, data)

@@ -143,9 +143,10 @@ def test_result_does_not_depend_on_the_thread_split():
 @pytest.mark.parametrize("name", ["irb2400", "lrmate200ic", "kr6r700sixx", "paper6r"])
 def test_a_task_without_config_is_optimised_in_the_taught_one(name):
     """No config in the task file: of slot 0 and slot 4 (the same arm, the wrist turned over) the
-    one whose lifts keep |A4| under 90° at more points, over the shipped KR 6 box's kind of box.
-    The IRB 2400's slot 0 turns A4 to ±180° at 584 of its 625 points, and its taught default at
-    none; the others keep slot 0, unturned."""
+    one whose lifts keep |A4| under 90° at more points, over the shipped KR 6 box's kind of box (for
+    the IRB 2400 where its axes reach it: 900 mm out, 500 mm up). Slot 4 turns A4 to ±180° at every
+    point; every robot keeps slot 0, unturned. (Before the IRB 2400's axis-3 range bounded its
+    controller's axis, its slot 0 seemed to reach the low box with A4 turned at 584 of 625 points.)"""
     import dataclasses
     import re
 
@@ -153,12 +154,14 @@ def test_a_task_without_config_is_optimised_in_the_taught_one(name):
     from vjsim.model.task import TAUGHT, builtin_task_path
 
     text = re.sub(r"(?m)^config = .*$", "", builtin_task_path("kr6_box").read_text().replace('robot = "kr6r700sixx"', f'robot = "{name}"'))
+    if name == "irb2400":  # (on the floor 300 mm out, its forearm would have to point down past axis 3's -60 deg)
+        text = text.replace("xyz = [300.0, -240.0, 0.0]", "xyz = [900.0, -240.0, 500.0]")
     task = parse_task_text(re.sub(r"(?m)^\[box\.search\]\n(?:(?!\[).*\n)*", "", text), "taught.toml")
     robot = load_robot(name)
     assert task.config == TAUGHT and task.to_dict()["config"] == "taught"
     taught = optimize_task(task, robot).program
     slots = {slot: optimize_task(dataclasses.replace(task, config=slot), robot).program for slot in (0, 4)}
     assert taught.task.config in (0, 4) and turned_wrists(taught) == min(turned_wrists(p) for p in slots.values()) == 0
-    assert taught.task.config == (4 if name == "irb2400" else 0)
+    assert taught.task.config == 0 and taught.admissible > 0
     if name == "irb2400":
-        assert turned_wrists(slots[0]) > 0.9 * slots[0].admissible
+        assert turned_wrists(slots[4]) == slots[4].admissible == taught.admissible

@@ -56,7 +56,8 @@ def _cmd_robots(args: argparse.Namespace) -> int:
         print(f"  OPW [mm]: {lengths}")
         print(f"  offsets [deg]: {np.degrees(p.offsets).round(3).tolist()}  signs: {list(p.signs)}")
         limits = ", ".join(f"A{j + 1} {lo:+g}/{hi:+g}" for j, (lo, hi) in enumerate(zip(np.degrees(robot.lower), np.degrees(robot.upper))))
-        print(f"  limits [deg]: {limits}")
+        axes = "the controller's axes" if robot.controller_limits or not robot.j23_coupling else "the model's joints (A3 as ROS counts it)"
+        print(f"  limits [deg] of {axes}: {limits}")
         print(f"  max speed [deg/s]: {np.degrees(robot.max_speed).round(1).tolist()}")
         print(f"  max acceleration [deg/s^2]: {np.degrees(robot.max_accel).round(0).tolist()}; jerk [deg/s^3]: {np.degrees(robot.max_jerk).round(0).tolist()}")
         print(f"  source: {robot.source}")

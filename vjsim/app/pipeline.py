@@ -187,8 +187,8 @@ def taught(task: Task, robot: Robot, options: OptimizerOptions | None = None) ->
     0's arm (in front of axis 1, elbow branch i) with the wrist unturned as the controller shows it
     — of slot 0 and slot 4 (the same arm, the wrist turned over: θ4 + π, −θ5, θ6 − π) the one whose
     optimised lifts keep |A4| under 90° at more points (then: more admissible points; then slot 0).
-    On the IRB 2400 over the shipped boxes slot 0 puts A4 at ±180° at every point, where A4's limit
-    caps the margin at 20° and the wrist spins 180° twice a cycle; on the KUKAs slot 0 is kept."""
+    A box where slot 0 turns A4 to ±180° (A4's limit then caps the margin, and the wrist spins 180°
+    twice a cycle) is taught in slot 4; on the shipped kinds of box every robot keeps slot 0."""
     outcomes = [optimize_task(replace(task, config=slot), robot, options) for slot in (0, 4)]
     return min(outcomes, key=lambda o: (turned_wrists(o.program), -o.program.admissible, o.program.task.config))
 

@@ -126,8 +126,7 @@ class Proximity:
 class MotionRecord:
     """What the replay measured along one trajectory of n samples, at the m samples ``measured``
     ``(m,)`` (indices into it) that it posed in MuJoCo: the model's TCP ``(m, 3)``, ``(m, 3, 3)``,
-    the pairs within the clearance (by sample index), the clearance [m], the joint ranges
-    ``(6, 2)`` [rad], each proven hop's step ``displacement`` [m] (what samples that far apart would
+    the pairs within the clearance (by sample index), the clearance [m], each proven hop's step ``displacement`` [m] (what samples that far apart would
     prove, at most the replay's ``step``: :meth:`vjsim.cell.replay.Replayer._walk`), the robot and the
     task's [motion]; ``unproven``: the sample from which on the motion is not proven (its next
     measured sample is neither close enough for the distances nor a step away: a jump that no
@@ -138,7 +137,6 @@ class MotionRecord:
     tcp_rot: np.ndarray
     proximity: Proximity
     clearance: float
-    jnt_range: np.ndarray
     displacement: np.ndarray
     robot: Robot
     motion: Motion
@@ -210,15 +208,15 @@ def cell_checks() -> list[Check]:
 # -- per motion ------------------------------------------------------------------------------
 
 
-@check("joint_limit", "every sample's joint values inside the model's joint ranges")
+@check("joint_limit", "every sample's joint values inside the robot's limits, as its controller counts its axes")
 def joint_limit(record: MotionRecord, report: PointReport) -> None:
-    t = record.trajectory
-    lo, hi = record.jnt_range[:, 0], record.jnt_range[:, 1]
-    outside = np.flatnonzero(np.any((t.q < lo - LIMIT_TOLERANCE) | (t.q > hi + LIMIT_TOLERANCE), axis=1))
+    t, robot = record.trajectory, record.robot
+    outside = np.flatnonzero(~robot.inside(t.q, LIMIT_TOLERANCE))
     if outside.size:
-        q = t.q[outside[0]]
+        q, lo, hi = robot.limited(t.q[outside[0]]), robot.lower, robot.upper
         j = int(np.argmax(np.maximum(lo - q, q - hi)))
-        report.fail("joint_limit", t.motion, outside, f"A{j + 1} at {np.degrees(q[j]):.2f} deg outside [{np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f}]")
+        axis = f" (as the controller counts it: A3 {'+' if robot.j23_coupling > 0 else '-'} A2)" if j == 2 and np.any(q != t.q[outside[0]]) else ""
+        report.fail("joint_limit", t.motion, outside, f"A{j + 1}{axis} at {np.degrees(q[j]):.2f} deg outside [{np.degrees(lo[j]):.1f}, {np.degrees(hi[j]):.1f}]")
 
 
 def _over(name: str, unit: str, t: Trajectory, rate: np.ndarray, limit: np.ndarray, report: PointReport) -> None:

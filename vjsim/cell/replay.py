@@ -215,7 +215,6 @@ class Replayer:
         self.cell = cell
         self.model = cell.model
         self.data = mujoco.MjData(cell.model)
-        self.jnt_range = cell.model.jnt_range[cell.joint_ids].copy()
         self.clearance = cell.clearance
         self.reserve = cell.clearance - self.step  # [m] what every pair keeps between two measured samples, at least
         self.tolerance = cell.distance_tolerance  # [m] how far a distance MuJoCo measures may be off: the reserve counts it
@@ -421,7 +420,7 @@ class Replayer:
         proof = np.asarray(proof, dtype=float)
         void = np.flatnonzero(~np.isfinite(proof))
         return MotionRecord(t, np.array([x.tcp_pos for x in samples]), np.array([x.tcp_rot for x in samples]).reshape(-1, 3, 3), proximity, self.clearance,
-                            self.jnt_range, proof[: void[0] if void.size else len(proof)], self.robot, self.cell.task.motion, np.array(chosen),
+                            proof[: void[0] if void.size else len(proof)], self.robot, self.cell.task.motion, np.array(chosen),
                             int(chosen[void[0]]) if void.size else None, self.step)  # fmt: skip
 
     def _walk(self, t: Trajectory, steps: Steps, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:

@@ -94,7 +94,7 @@ class TransferPlanner:
     def proves(self, motion: str, waypoints: list[np.ndarray], holding: bool) -> bool:
         """Whether the PTP chain through ``waypoints`` ``(6,)`` [rad] passes every check of the
         replay, with the tubes standing as they stand now."""
-        if any(np.any((q < self.robot.lower) | (q > self.robot.upper)) for q in waypoints):
+        if not all(self.robot.inside(q, 0.0) for q in waypoints):
             return False
         opening = 0.0 if holding else self.task.gripper.stroke
         return not self.failures(self.cycles.chain(motion, waypoints, holding, opening))
@@ -170,7 +170,9 @@ class TransferPlanner:
         return None
 
     def valid(self, q: np.ndarray, holding: bool) -> bool:
-        """Whether every pair keeps the clearance plus :data:`PLAN_MARGIN` at joint values ``q`` ``(6,)`` [rad]."""
+        """Whether ``q`` ``(6,)`` [rad] lies inside the limits and every pair keeps the clearance plus :data:`PLAN_MARGIN` there."""
+        if not self.robot.inside(q, 0.0):
+            return False
         replayer, cell, data = self.replayer, self.cell, self.replayer.data
         opening = np.array([0.0 if holding else self.task.gripper.stroke])
         T = (self.robot.fk(q) @ self.T_flange_tcp)[None] if holding else np.eye(4)[None]  # (the TCP poses only the held tube)
@@ -209,9 +211,10 @@ class TransferPlanner:
         weight = np.maximum(self.cell.reach, MIN_REACH)  # [m/rad]: the planner's metric in metres of travel
         space = ob.RealVectorStateSpace(6)
         bounds = ob.RealVectorBounds(6)
+        lower, upper = self.robot.joint_ranges()  # (a coupled axis 3's limits are valid()'s)
         for j in range(6):
-            bounds.setLow(j, float(self.robot.lower[j] * weight[j]))
-            bounds.setHigh(j, float(self.robot.upper[j] * weight[j]))
+            bounds.setLow(j, float(lower[j] * weight[j]))
+            bounds.setHigh(j, float(upper[j] * weight[j]))
         space.setBounds(bounds)
         setup = og.SimpleSetup(space)
         setup.setStateValidityChecker(lambda s: self.valid(np.array([s[j] for j in range(6)]) / weight, holding))
@@ -303,10 +306,11 @@ def _plan_point(planner: TransferPlanner, i: int, point: ProgramPoint, q_prev: n
         return replace(point, admissible=False, transfer=f"the drop-off is out of reach in configuration {point.config} by {cycle.place_out_of_reach * 1e3:.1f} mm")
     motions = cycle.motions
     q_lift, q_place = cycle.lift.q[-1], motions[-1].q[-1]
-    outside = np.flatnonzero((q_place < planner.robot.lower) | (q_place > planner.robot.upper))
+    axes = planner.robot.limited(q_place)
+    outside = np.flatnonzero((axes < planner.robot.lower) | (axes > planner.robot.upper))
     if outside.size:
         j = outside[0]
-        return replace(point, admissible=False, transfer=f"the drop-off puts A{j + 1} at {np.degrees(q_place[j]):.2f} deg, outside its limits, in configuration {point.config}")
+        return replace(point, admissible=False, transfer=f"the drop-off puts A{j + 1} at {np.degrees(axes[j]):.2f} deg, outside its limits, in configuration {point.config}")
     if any(f.motion not in ("approach", "place") for f in failed):  # a lift or a release no via point helps
         return _rejected(planner, i, point, next(f for f in failed if f.motion not in ("approach", "place")))
     replayer = planner.replayer

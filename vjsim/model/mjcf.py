@@ -57,8 +57,9 @@ def _axis_quat(axis: str, angle: float) -> np.ndarray:
 
 
 def robot_mjcf(robot: Robot) -> str:
-    """The MJCF text of ``robot``."""
+    """The MJCF text of ``robot`` (joint ranges: :meth:`~vjsim.model.robots.Robot.joint_ranges`)."""
     p = robot.opw
+    ranges = robot.joint_ranges()
     r = robot.link_radius
     colour = _COLOURS.get(robot.vendor, _COLOURS["generic"])
     pedestal = p.c1 - 1.5 * r[1]  # top of the base column, clear of the upper arm
@@ -120,7 +121,7 @@ def robot_mjcf(robot: Robot) -> str:
         lines.append(f'{pad}<body name="link_{j + 1}" pos="{_f(positions[j])}" quat="{_f(quat)}" gravcomp="1">')
         pad2 = indent * (depth + 1)
         signed = p.signs[j] * _UNIT[axis]
-        lo, hi = robot.lower[j], robot.upper[j]
+        lo, hi = ranges[0][j], ranges[1][j]
         lines.append(f'{pad2}<joint name="joint_{j + 1}" axis="{_f(signed)}" range="{_f([lo, hi])}"/>')
         kind, attrs = geoms[j]
         lines.append(f'{pad2}<geom name="link_{j + 1}_collision" class="collision" type="{kind}" {attrs}/>')
@@ -136,7 +137,7 @@ def robot_mjcf(robot: Robot) -> str:
         lines.append(f'{indent * 2}<exclude body1="{a}" body2="{b}"/>')
     lines += [f"{indent}</contact>", f"{indent}<actuator>"]
     for j in range(6):
-        lines.append(f'{indent * 2}<position name="joint_{j + 1}" joint="joint_{j + 1}" class={quoteattr(robot.name)} ctrlrange="{_f([robot.lower[j], robot.upper[j]])}"/>')
+        lines.append(f'{indent * 2}<position name="joint_{j + 1}" joint="joint_{j + 1}" class={quoteattr(robot.name)} ctrlrange="{_f([ranges[0][j], ranges[1][j]])}"/>')
     lines += [
         f"{indent}</actuator>",
         f"{indent}<keyframe>",
@@ -164,10 +165,11 @@ def mesh_spec(robot: Robot) -> mujoco.MjSpec:
     """The model of a robot with a URDF description: its link frames and meshes (see the module docstring).
 
     Bodies and joints are named as in the primitive models (``base_link``, ``link_1..6``,
-    ``joint_1..6``), joint ranges are the robot's limits, ``attachment_site`` is the URDF's
+    ``joint_1..6``), joint ranges hold the robot's limits (:meth:`~vjsim.model.robots.Robot.joint_ranges`), ``attachment_site`` is the URDF's
     ``tool0`` (the flange), adjacent links' contacts are excluded.
     """
     urdf = read_macro(robot.description)
+    ranges = robot.joint_ranges()
     spec = mujoco.MjSpec()
     spec.modelname = robot.name
     spec.compiler.degree = False
@@ -180,7 +182,7 @@ def mesh_spec(robot: Robot) -> mujoco.MjSpec:
             joint = urdf.joints[i - 1]
             T = joint.T_parent_joint
             body = parent.add_body(name=BODIES[i], pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), gravcomp=1.0)
-            body.add_joint(name=f"joint_{i}", axis=list(joint.axis), range=[robot.lower[i - 1], robot.upper[i - 1]], damping=20.0, armature=0.1)
+            body.add_joint(name=f"joint_{i}", axis=list(joint.axis), range=[ranges[0][i - 1], ranges[1][i - 1]], damping=20.0, armature=0.1)
         rgba = list(_DARK) if i in (0, 6) else colour
         pose = {"pos": list(link.T_link_collision[:3, 3]), "quat": list(_quat(link.T_link_collision[:3, :3]))}
         parts = convex_parts(link.collision)
@@ -203,7 +205,7 @@ def mesh_spec(robot: Robot) -> mujoco.MjSpec:
     for j in range(6):
         actuator = spec.add_actuator(name=f"joint_{j + 1}", target=f"joint_{j + 1}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
         actuator.set_to_position(kp=2000.0, kv=100.0)
-        actuator.ctrlrange = [robot.lower[j], robot.upper[j]]
+        actuator.ctrlrange = [ranges[0][j], ranges[1][j]]
     spec.add_key(name="home", qpos=list(robot.home), ctrl=list(robot.home))
     return spec
 

@@ -26,7 +26,8 @@ class Robot:
     """A 6R robot with a central wrist, in the robot's own joint convention.
 
     Attributes: ``name`` (registry key), ``title``, ``opw`` (geometry), ``lower``/``upper``
-    ``(6,)`` joint limits [rad], ``max_speed`` ``(6,)`` [rad/s], ``max_accel`` ``(6,)`` [rad/s²]
+    ``(6,)`` joint limits [rad] of the axes :meth:`limited` names (the controller's, where
+    ``controller_limits``), ``max_speed`` ``(6,)`` [rad/s], ``max_accel`` ``(6,)`` [rad/s²]
     and ``max_jerk`` ``(6,)`` [rad/s³] (the PTP profile at 100 % override; where the maker
     publishes no figure, estimated from a time to full speed, as ``source`` says), ``vendor`` ("kuka" enables KRL
     status/turn), ``source`` (where the numbers come from), ``link_radius`` ``(6,)`` [m]: collision
@@ -38,7 +39,9 @@ class Robot:
     ``j23_coupling``: how the controller counts axis 3 of an arm with a parallel linkage, whose
     forearm angle is measured against the horizontal rather than against the upper arm: its axis 3
     is ``q3 + j23_coupling · q2`` (0: the joint values are the controller's; the ROS-Industrial
-    drivers' J23_coupled / J23_factor, see :meth:`controller_joints`).
+    drivers' J23_coupled / J23_factor, see :meth:`controller_joints`); ``controller_limits``
+    whether ``lower``/``upper`` bound the controller's axes (the maker's published working
+    ranges) rather than the model's joints (as a ROS-Industrial URDF gives them).
     """
 
     name: str
@@ -55,6 +58,7 @@ class Robot:
     home: np.ndarray = field(default_factory=lambda: np.zeros(6))
     description: str | None = None
     j23_coupling: int = 0
+    controller_limits: bool = True
 
     # -- kinematics -------------------------------------------------------------------------
     def fk(self, q: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
@@ -102,18 +106,50 @@ class Robot:
         for q in self.ik(T):
             if np.isnan(q).any():
                 continue
-            options = [[v for v in q[j] + _BRANCHES if self.lower[j] - 1e-9 <= v <= self.upper[j] + 1e-9] for j in range(len(q))]
-            found += [np.array(c) for c in itertools.product(*options)]
+            qc = self.limited(q)
+            options = [[v for v in qc[j] + _BRANCHES if self.lower[j] - 1e-9 <= v <= self.upper[j] + 1e-9] for j in range(len(q))]
+            found += [self.unlimited(np.array(c)) for c in itertools.product(*options)]
         return np.array(found).reshape(-1, len(self.lower))
 
     # -- joint limits -----------------------------------------------------------------------
+    def limited(self, q: np.ndarray) -> np.ndarray:
+        """Joint values ``(..., 6)`` [rad] in the axes the limits bound: :meth:`controller_joints`
+        where ``controller_limits`` (a parallel-linkage arm's axis 3 as its controller counts it),
+        else the model's ``q`` ``(..., 6)`` [rad] as they are."""
+        if self.controller_limits and self.j23_coupling:
+            return self.controller_joints(q)
+        return np.asarray(q, dtype=float)
+
+    def unlimited(self, qc: np.ndarray) -> np.ndarray:
+        """The model's joint values ``(..., 6)`` [rad] of :meth:`limited` ones ``qc`` ``(..., 6)``."""
+        q = np.array(qc, dtype=float)
+        if self.controller_limits and self.j23_coupling:
+            q[..., 2] -= self.j23_coupling * q[..., 1]
+        return q
+
+    def inside(self, q: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+        """Whether joint values ``q`` ``(..., 6)`` [rad] lie inside every limit (:meth:`limited`), ``(...)`` bool."""
+        qc = self.limited(q)
+        return np.all((qc >= self.lower - tolerance) & (qc <= self.upper + tolerance), axis=-1)
+
+    def joint_ranges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ranges ``(6,)``, ``(6,)`` [rad] of the model's joints that hold every in-limit pose: the
+        limits themselves, and for a coupled axis 3 bounded in the controller's axes the hull
+        of q3 = A3 − c·q2 over both ranges (for MuJoCo's joints and the planner's space; the
+        limits themselves are :meth:`inside`'s)."""
+        lower, upper = self.lower.copy(), self.upper.copy()
+        if self.controller_limits and self.j23_coupling:
+            shift = self.j23_coupling * np.array([self.lower[1], self.upper[1]])
+            lower[2], upper[2] = self.lower[2] - shift.max(), self.upper[2] - shift.min()
+        return lower, upper
+
     def limit_violation(self, q: np.ndarray) -> np.ndarray:
         """Per-joint distance [rad] ``(..., 6)`` from ``q`` to its range, over 2π-equivalents; 0 inside."""
         return np.maximum(-self.best_branch_margin(q), 0.0)
 
     def limit_margin(self, q: np.ndarray) -> np.ndarray:
-        """Signed distance [rad] ``(..., 6)`` to the nearer limit: > 0 inside, < 0 outside (as given, no 2π shift)."""
-        q = np.asarray(q, dtype=float)
+        """Signed distance [rad] ``(..., 6)`` of each axis (:meth:`limited`) to its nearer limit: > 0 inside, < 0 outside (as given, no 2π shift)."""
+        q = self.limited(q)
         return np.minimum(q - self.lower, self.upper - q)
 
     def least_limit_margin(self, q: np.ndarray) -> np.ndarray:
@@ -123,13 +159,13 @@ class Robot:
         return functools.reduce(np.minimum, (margin[..., j] for j in range(margin.shape[-1])))
 
     def best_branch_margin(self, q: np.ndarray) -> np.ndarray:
-        """Signed margin [rad] ``(..., 6)`` of each joint on its best 2π-equivalent: −violation outside.
+        """Signed margin [rad] ``(..., 6)`` of each axis (:meth:`limited`) on its best 2π-equivalent: −violation outside.
 
         With c the range centre and h its half-width, the equivalent nearest to c is
         c + wrap(q − c), whose margin is h − |wrap(q − c)|; no other equivalent does better.
         """
         centre = 0.5 * (self.lower + self.upper)
-        return 0.5 * (self.upper - self.lower) - np.abs(wrap_angle(np.asarray(q, dtype=float) - centre))
+        return 0.5 * (self.upper - self.lower) - np.abs(wrap_angle(self.limited(q) - centre))
 
     def solve_near(self, T: np.ndarray, config: int, reference: np.ndarray) -> tuple[np.ndarray, float]:
         """Joint values ``(6,)`` [rad] for a flange pose ``(4, 4)`` in slot ``config``, on the 2π
@@ -144,20 +180,21 @@ class Robot:
         unwrapped along the path, then shifted by the multiple of 2π that maximises its smallest
         limit margin along the path (inside the limits when possible); ties (joints whose range
         spans more than a turn) go to the shift closest to ``reference`` ``(..., 6)`` at the first
-        sample, or to the largest margin. Returns ``(..., n, 6)``.
+        sample, or to the largest margin. Returns ``(..., n, 6)``. The limits are the axes'
+        (:meth:`limited`): a coupled axis 3 takes its branch as the controller counts it.
         """
-        path = unwrap(q, axis=-2)
+        path = self.limited(unwrap(q, axis=-2))
         low, high = path.min(axis=-2)[..., None] + _BRANCHES, path.max(axis=-2)[..., None] + _BRANCHES  # (..., 6, B)
         worst = np.minimum(low - self.lower[:, None], self.upper[:, None] - high)
         if reference is None:
             preference = worst
         else:
             first = path[..., 0, :, None] + _BRANCHES
-            preference = -np.abs(first - np.asarray(reference, dtype=float)[..., None])
+            preference = -np.abs(first - self.limited(reference)[..., None])
         # branches inside the limits first (by preference), then the least violating ones
         score = np.where(worst >= 0.0, preference, worst - 1e3)
         best = np.argmax(score, axis=-1)  # (..., 6)
-        return path + _BRANCHES[best][..., None, :]
+        return self.unlimited(path + _BRANCHES[best][..., None, :])
 
 
 def _deg(values) -> np.ndarray:
@@ -172,7 +209,8 @@ def _opw(a1, a2, b, c1, c2, c3, c4, offsets_deg, signs) -> OpwParameters:
     )  # fmt: skip
 
 
-def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, radius_mm, home_deg, description=None, ramp=(0.25, 0.05), j23=0) -> Robot:
+def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, radius_mm, home_deg, description=None, ramp=(0.25, 0.05), j23=0,
+           controller_limits=True) -> Robot:  # fmt: skip
     """``ramp`` (t_a, t_j) [s]: no maker publishes axis accelerations or jerks for these arms, so
     they are estimated as reaching full speed in t_a and full acceleration in t_j."""
     t_a, t_j = ramp
@@ -192,6 +230,7 @@ def _robot(name, title, opw, lower_deg, upper_deg, speed_deg, vendor, source, ra
         home=_deg(home_deg),
         description=description,
         j23_coupling=j23,
+        controller_limits=controller_limits,
     )
 
 
@@ -272,7 +311,9 @@ _BUILTIN = {
         (180, 110, 65, 200, 120, 400),
         (150, 150, 150, 360, 360, 450),
         "abb",
-        "opw_kinematics examples; limits and speeds ros-industrial abb irb2400_macro.xacro; axis 3 coupled (abb_irb2400_support: J23_coupled = true, the controller's axis 3 = q3 + q2)",
+        "opw_kinematics examples; speeds ros-industrial abb irb2400_macro.xacro; axis 3 coupled (abb_irb2400_support: J23_coupled = true, the controller's axis 3 = q3 + q2); "
+        "limits ABB's working ranges of the controller's axes (axis 2 +110/-100 deg, axis 3 +65/-60 deg, which irb2400_macro.xacro copies onto its uncoupled joint_3), "
+        "the coupled axis 2/3 working area not modelled",
         (150, 110, 90, 70, 60, 45),
         (0, 0, 0, 0, 90, 0),
         ramp=(0.35, 0.07),
@@ -286,10 +327,12 @@ _BUILTIN = {
         (170, 140, 230, 190, 120, 360),
         (350, 350, 400, 450, 450, 720),
         "fanuc",
-        "ros-industrial fanuc opw_parameters_lrmate200ic.yaml and lrmate200ic_macro.xacro; axis 3 coupled (fanuc_lrmate200ic_support: J23_factor = 1, ROS J3 = the controller's J3 + J2)",
+        "ros-industrial fanuc opw_parameters_lrmate200ic.yaml and lrmate200ic_macro.xacro; axis 3 coupled (fanuc_lrmate200ic_support: J23_factor = 1, ROS J3 = the controller's J3 + J2); "
+        "limits those of the macro's joints (its joint_3 is ROS J3): FANUC's own J3 range is not in a source vjsim has",
         (70, 55, 45, 40, 35, 30),
         (0, 0, 0, 0, -90, 0),
         j23=-1,
+        controller_limits=False,
     ),
     "puma560": lambda: _robot(
         "puma560",

@@ -56,13 +56,13 @@ def smooth_plus(t: np.ndarray, eps: float) -> np.ndarray:
 
 
 def smooth_limit_distance(robot: Robot, q: np.ndarray, eps: float = SMOOTHING_ANGLE) -> np.ndarray:
-    """Smoothed distance [rad] ``(..., 6)`` of joint values ``q`` ``(..., 6)`` from their ranges, on the circle.
+    """Smoothed distance [rad] ``(..., 6)`` of joint values ``q`` ``(..., 6)`` from their ranges (the limited axes, :meth:`~vjsim.model.robots.Robot.limited`), on the circle.
 
     Joints whose range spans a full turn or more never violate (some 2π-equivalent is inside).
     """
     centre = 0.5 * (robot.lower + robot.upper)
     half = 0.5 * (robot.upper - robot.lower)
-    a = np.abs(wrap_angle(np.asarray(q) - centre))
+    a = np.abs(wrap_angle(robot.limited(q) - centre))
     t = np.pi - a  # distance to the antipode of the range centre
     a_smooth = np.pi - (2.0 * smooth_plus(t, eps) - t)  # |u| with its kink at ±π rounded
     d = smooth_plus(a_smooth - half, eps)

@@ -240,11 +240,13 @@ def check_commandable(program: Program, robot: Robot, source: str) -> None:
 
 
 def _inside(robot: Robot, q: np.ndarray, source: str, key: str, what: str) -> None:
-    """Refuse joint values ``q`` ``(n, 6)`` [rad] outside the robot's limits (InputError naming ``key`` and the ``what`` by its row)."""
-    outside = (q < robot.lower - 1e-9) | (q > robot.upper + 1e-9)
+    """Refuse joint values ``q`` ``(n, 6)`` [rad] outside the robot's limits, as its controller counts
+    its axes (:meth:`~vjsim.model.robots.Robot.limited`; InputError naming ``key`` and the ``what`` by its row)."""
+    qc = robot.limited(q)
+    outside = (qc < robot.lower - 1e-9) | (qc > robot.upper + 1e-9)
     if outside.any():
         s, j = np.argwhere(outside)[0]
-        raise InputError(f"A{j + 1} = {np.degrees(q[s, j]):.3f} deg at {what} {s} is outside the robot's limits "
+        raise InputError(f"A{j + 1} = {np.degrees(qc[s, j]):.3f} deg at {what} {s} is outside the robot's limits "
                          f"[{np.degrees(robot.lower[j]):g}, {np.degrees(robot.upper[j]):g}]", source=source, key=key)  # fmt: skip
 
 
