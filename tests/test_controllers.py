@@ -323,3 +323,22 @@ def test_the_irb2400_limits_bound_its_controller_axes(programs):
     with pytest.raises(InputError, match=r"A3 = 6\d\.\d+ deg at sample \d+ is outside the robot's limits \[-60, 65\]"):
         check_commandable(forced, robot, "forced.json")
 
+
+def test_fanuc_configurations_the_sources_do_not_settle_are_refused():
+    """Of 3,000 random in-limit LR Mate poses the 26.7 % in a back configuration (the wrist centre
+    behind J1: the public posts' U/D and vjsim's disagree there) and the turn-number boundaries
+    (J4-J6 at 180 deg + k x 360 deg) are refused; every other pose is written."""
+    from vjsim.model.kinematics import configuration_geometry
+    from vjsim.outputs.exporters.tp import unsettled
+
+    robot = load_robot("lrmate200ic")
+    q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (3000, 6))
+    back = np.array([configuration_geometry(robot.opw, s)[0] for s in q])
+    reasons = [unsettled(robot, s) for s in q]
+    assert back.mean() == pytest.approx(0.267, abs=1e-3)
+    assert [r is not None for r in reasons] == back.tolist()
+    assert all("back (B) configuration" in r for r in reasons if r)
+    for j6 in (180.0, -180.0, -540.0, 540.0):
+        assert "J6 at" in unsettled(robot, np.radians([10.0, 20.0, 30.0, 0.0, -40.0, j6]))
+    for j6 in (179.999, -179.999, 0.0, 360.0):
+        assert unsettled(robot, np.radians([10.0, 20.0, 30.0, 0.0, -40.0, j6])) is None

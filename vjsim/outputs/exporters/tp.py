@@ -15,11 +15,17 @@ orientation interpolation is the α interpolation the optimiser assumed. TP spee
 the export refuses a speed it would have to round (the program would not be the validated one).
 
 CONFIG 'F/N U/D T/B, t4, t5, t6': F (flip) when J5 > 0, N otherwise; U when the elbow lies above
-the line from J2 to the wrist centre (with the wrist centre in front of the lower arm, reaching
-forward; behind it, reaching over backwards); T when the wrist centre is in front of J1, B
-behind; the turn numbers of J4, J5 and J6, ⌊(angle + 180°) / 360°⌋. Joint values are the
-controller's (:meth:`vjsim.model.robots.Robot.controller_joints`: FANUC's J3 counts from the
-horizontal). Numbers carry 6 decimals.
+the line from J2 to the wrist centre, reaching forward; T when the wrist centre is in front of J1;
+the turn numbers of J4, J5 and J6 (FANUC's default ``$TURN_AXIS``), ⌊(angle + 180°) / 360°⌋.
+Joint values are the controller's (:meth:`vjsim.model.robots.Robot.controller_joints`: FANUC's
+J3 counts from the horizontal). Numbers carry 6 decimals.
+
+Refused (:func:`unsettled`, exit 2 naming the point) where the sources vjsim has do not settle
+the CONFIG: a back configuration (B, the wrist centre behind J1), whose U/D the public FANUC posts
+derive differently (visose/Robots' FanucPostProcessor.cs flips its elbow flag with the shoulder;
+vjsim's geometric rule and the posts' arm-relative reading disagree), and a turn-number joint
+within :data:`TURN_BOUNDARY` of ±180° + k·360°, where one reading puts −180° in turn −1 and
+⌊(angle + 180°) / 360°⌋ puts it in turn 0.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ MAX_NAME = 36
 SCRATCH_PR = 99  # position register the program builds its frames in
 MAX_REMARK = 32  # characters of a TP remark
 HOME_OVERRIDE = 10  # [%] the first move home, from wherever the robot stands (not validated)
+TURN_BOUNDARY = 1e-6  # [deg] a turn-number joint this near ±180° + k·360° has an unsettled turn number
 
 
 def config(robot: Robot, q: np.ndarray) -> str:
@@ -52,8 +59,21 @@ def config(robot: Robot, q: np.ndarray) -> str:
     qc = np.degrees(robot.controller_joints(q))
     behind_axis1, behind_arm = configuration_geometry(robot.opw, q)
     turns = (int(np.floor((qc[j] + 180.0) / 360.0)) for j in (3, 4, 5))
-    flags = f"{'F' if qc[4] > 0.0 else 'N'} {'U' if behind_arm == behind_axis1 else 'D'} {'B' if behind_axis1 else 'T'}"
+    flags = f"{'F' if qc[4] > 0.0 else 'N'} {'U' if behind_arm == behind_axis1 else 'D'} {'B' if behind_axis1 else 'T'}"  # (B: never written, unsettled())
     return flags + "".join(f", {t}" for t in turns)
+
+
+def unsettled(robot: Robot, q: np.ndarray) -> str | None:
+    """Why the CONFIG of joint values ``q`` ``(6,)`` [rad] cannot be written with confidence (the
+    module docstring), None where it can."""
+    behind_axis1, _ = configuration_geometry(robot.opw, q)
+    if behind_axis1:
+        return "a back (B) configuration, the wrist centre behind J1, whose U/D the sources vjsim has do not settle (teach it in front, T)"
+    qc = np.degrees(robot.controller_joints(q))
+    for j in (3, 4, 5):
+        if abs((qc[j] + 180.0 + TURN_BOUNDARY) % 360.0 - TURN_BOUNDARY) <= TURN_BOUNDARY:
+            return f"J{j + 1} at {qc[j]:.6f} deg, on a turn-number boundary (180 deg + k x 360 deg) whose turn number the sources vjsim has do not settle"
+    return None
 
 
 def _speed(value: float, unit: str, key: str) -> int:
@@ -112,6 +132,9 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
         return point(label, [f"\tUF : {uframe}, UT : 1,", f"\tJ1= {v[0]} deg,\tJ2= {v[1]} deg,\tJ3= {v[2]} deg,", f"\tJ4= {v[3]} deg,\tJ5= {v[4]} deg,\tJ6= {v[5]} deg"])
 
     def cartesian(label: str, q: np.ndarray, T: np.ndarray, i: int) -> int:
+        reason = unsettled(robot, q)
+        if reason is not None:
+            raise InputError(f"{label}: TP: {reason}", key=f"points[{i}]")
         check_unambiguous(robot, q, lambda s: config(robot, s), f"{label}: TP", f"points[{i}]")
         x, y, z = (fixed(v) for v in T[:3, 3] * 1e3)
         r, p, w = (fixed(v) for v in np.degrees(matrix_to_abc(T[:3, :3])))
