@@ -41,6 +41,13 @@ def walled():
     return _planned(paper_cell("walled", (2, 2), place=True) + LOW_WALL)
 
 
+@pytest.fixture(scope="module")
+def reracked():
+    """The same cell re-racking into a 2 x 2 rack behind the wall, planned: 2 points admissible,
+    their transfers over or round the wall through via points, each put into its slot."""
+    return _planned(paper_cell("walled-rack", (2, 2)) + "[place]\nxyz = [300.0, 500.0, -200.0]\ncount = [2, 2]\npitch = [120.0, 120.0]\n" + LOW_WALL)
+
+
 @pytest.mark.parametrize("command", ["validate", "run", "export"])
 def test_the_cycle_commands_refuse_a_task_without_a_drop_off(tmp_path, command, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
@@ -159,7 +166,7 @@ def _report_motions(report: dict) -> list[tuple[str, float]]:
 
 
 def _kind(name: str) -> str:
-    return {"descend": "LIN", "lift": "LIN", "grip": "CLOSE", "release": "OPEN"}.get(name, "PTP")
+    return {"descend": "LIN", "lift": "LIN", "insert": "LIN", "withdraw": "LIN", "grip": "CLOSE", "release": "OPEN"}.get(name, "PTP")
 
 
 # per format: where the cycle starts, and what a line is (the first rule that matches it): a motion
@@ -205,12 +212,14 @@ def _parse_csv(text: str) -> list[tuple[str, float]]:
     return [(re.sub(r"_via\d+$", "", name), d) for name, d in out]
 
 
+@pytest.mark.parametrize("cell", ["walled", "reracked"])
 @pytest.mark.parametrize("fmt", ["krl", "rapid", "tp", "csv"])
-def test_every_export_carries_the_motions_via_points_and_waits_of_the_report(tmp_path, walled, fmt):
+def test_every_export_carries_the_motions_via_points_and_waits_of_the_report(tmp_path, request, cell, fmt):
     """Each format read back: the same motions as report.json, in its order — every via point a PTP
     of its own — with the report's waits (and, in RAPID, the PTPs' durations); the CSV's motions
-    with the report's durations. The paper robot is generic: every format takes it."""
-    program = walled.program
+    with the report's durations. The paper robot is generic: every format takes it. Both the
+    walled drop-off and the re-rack (its insert, release and withdraw at every slot)."""
+    program = request.getfixturevalue(cell).program
     path = tmp_path / "program.json"
     write_program(program, path)
     report = report_dict(program, replay_program(program, PAPER))
