@@ -8,7 +8,7 @@ import re
 import mujoco
 import numpy as np
 import pytest
-from cells import proven
+from cells import kr6_cell, proven
 
 from vjsim.app.cli import main
 from vjsim.app.pipeline import optimize_task
@@ -342,3 +342,36 @@ def test_fanuc_configurations_the_sources_do_not_settle_are_refused():
         assert "J6 at" in unsettled(robot, np.radians([10.0, 20.0, 30.0, 0.0, -40.0, j6]))
     for j6 in (179.999, -179.999, 0.0, 360.0):
         assert unsettled(robot, np.radians([10.0, 20.0, 30.0, 0.0, -40.0, j6])) is None
+
+
+@pytest.mark.parametrize(("robot", "config", "slot"), [("kr6r700sixx", "{ status = 2 }", 0), ("kr6r700sixx", "{ status = 6 }", 4), ("irb2400", "{ cfx = 1 }", 4),
+                                                       ("lrmate200ic", '"N U T"', 0), ("lrmate200ic", '" f  u t "', 4)])  # fmt: skip
+def test_config_in_the_controllers_notation_names_its_slot(robot, config, slot):
+    text = kr6_cell("notation").replace('robot = "kr6r700sixx"', f'robot = "{robot}"\nconfig = {config}')
+    task = parse_task_text(text, "notation.toml")
+    assert task.config == slot and task.to_dict()["config"] == slot
+
+
+@pytest.mark.parametrize(("robot", "config", "message"), [
+    ("kr6r700sixx", "{ cfx = 1 }", r'config: expected an integer 0..7, "taught", "auto" or \{ status = S \} for the kr6r700sixx, got a table of cfx'),
+    ("kr6r700sixx", '"N U T"', r"config: expected .* or \{ status = S \}, got string"),
+    ("kr6r700sixx", "{ status = 8 }", r"config.status: "),
+    ("lrmate200ic", '"N U X"', r'config: expected .* or "N U T" \(F/N, U/D, T/B\), got string'),
+    ("puma560", "{ status = 2 }", r'config: expected an integer 0..7, "taught", "auto" for the puma560, got a table of status'),
+])  # fmt: skip
+def test_config_in_another_makers_notation_is_refused(robot, config, message):
+    text = kr6_cell("notation").replace('robot = "kr6r700sixx"', f'robot = "{robot}"\nconfig = {config}')
+    with pytest.raises(InputError, match=r"notation.toml: " + message):
+        parse_task_text(text, "notation.toml")
+
+
+def test_the_krl_export_writes_the_status_the_task_asked_for(tmp_path):
+    """config = { status = 6 } (the wrist flipped: A5 < 0): every Cartesian target of the export
+    carries S 6, the notation the programmer wrote."""
+    task = parse_task_text(kr6_cell("status6", place=True).replace('robot = "kr6r700sixx"', 'robot = "kr6r700sixx"\nconfig = { status = 6 }'), "status6.toml")
+    robot = load_robot(task.robot)
+    program = optimize_task(task, robot).program
+    assert program.admissible == len(program.points)
+    export_program(program, robot, tmp_path, "krl", ExportOptions(name="status6"), proven(program, robot))
+    statuses = re.findall(r"DECL E6POS \w+ = \{[^}]*, S (\d+), T \d+", (tmp_path / "status6.dat").read_text())
+    assert statuses and set(statuses) == {"6"}

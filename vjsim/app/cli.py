@@ -58,6 +58,7 @@ def _cmd_robots(args: argparse.Namespace) -> int:
         limits = ", ".join(f"A{j + 1} {lo:+g}/{hi:+g}" for j, (lo, hi) in enumerate(zip(np.degrees(robot.lower), np.degrees(robot.upper))))
         axes = "the controller's axes" if robot.controller_limits or not robot.j23_coupling else "the model's joints (A3 as ROS counts it)"
         print(f"  limits [deg] of {axes}: {limits}")
+        print(f"  configurations: {_configurations(robot)}")
         print(f"  max speed [deg/s]: {np.degrees(robot.max_speed).round(1).tolist()}")
         print(f"  max acceleration [deg/s^2]: {np.degrees(robot.max_accel).round(0).tolist()}; jerk [deg/s^3]: {np.degrees(robot.max_jerk).round(0).tolist()}")
         print(f"  source: {robot.source}")
@@ -68,6 +69,17 @@ def _cmd_robots(args: argparse.Namespace) -> int:
         print(f"  FK/IK round trip ({args.samples} poses, all 8 slots): {verdict}  max error {dp:.1e} m, {dr:.1e} rad")
     print(f"{len(robots) - failed} of {len(robots)} robots passed the self-check")
     return EXIT_OK if failed == 0 else EXIT_CHECK_FAILED
+
+
+def _configurations(robot) -> str:
+    """The IK slots 0..7 in the controller's notation (:mod:`vjsim.model.configs`), as a task's ``config`` names them."""
+    from ..model.configs import NOTATIONS, slot_notations
+
+    if robot.vendor not in NOTATIONS:
+        return "slots 0..7 (a generic arm: no controller notation)"
+    key = NOTATIONS[robot.vendor][0]
+    shown = [f"{{ {key} = {v} }}" if isinstance(v, int) else f'"{v}"' for v in slot_notations(robot.name)]
+    return ", ".join(f"{slot}: {text}" for slot, text in enumerate(shown))
 
 
 def _print_optimize(outcome) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import datetime
 import math
+import re
 import sys
 import tomllib
 from dataclasses import asdict, dataclass, replace
@@ -20,8 +21,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from .configs import NOTATIONS, slot_of
 from .geometry import abc_to_matrix, pose
-from .robots import robot_names
+from .robots import load_robot, robot_names
 
 MAX_POINTS = 1_000_000
 MAX_STEPS = 10_000
@@ -357,15 +359,7 @@ def _parse(raw: dict[str, Any], source: str, default_name: str, scale_length: fl
     robot = data.pop("robot")
     if not isinstance(robot, str) or robot not in robot_names():
         raise read.fail("robot", f"unknown robot {robot!r}; available: {', '.join(robot_names())}")
-    config_value = data.pop("config", "taught")
-    if config_value == "auto":
-        config = None
-    elif config_value == "taught":
-        config = TAUGHT
-    else:
-        if isinstance(config_value, str):
-            raise read.fail("config", f'expected an integer 0..7, "taught" or "auto", got {_kind(config_value)}')
-        config = read._integer(config_value, "config", 0, 7)
+    config = _parse_config(read, data.pop("config", "taught"), robot)
 
     tool = dict(read.table(data, "tool"))
     tool_xyz = read.vector(tool, "xyz", "tool.xyz", 3)
@@ -503,6 +497,38 @@ _MOTION_KEYS = {  # key: (unit factor: L lengths, A angles, 1 seconds, 0.01 perc
     "wrist_singularity": ("A", None),
 }
 _GRIPPER_KEYS = ["body", "finger_length", "finger_width", "finger_thickness", "stroke", "grip_depth"]
+
+
+def _parse_config(read: _Reader, value: Any, robot: str) -> int | None:
+    """``config``: a slot 0..7, "auto" (None), "taught" (:data:`TAUGHT`), or the configuration in
+    the controller's notation of the robot's maker (:mod:`vjsim.model.configs`: KUKA
+    ``{ status = S }``, ABB ``{ cfx = N }``, FANUC ``"N U T"``), resolved to its slot."""
+    if value == "auto":
+        return None
+    if value == "taught":
+        return TAUGHT
+    vendor = load_robot(robot).vendor
+    key = NOTATIONS[vendor][0] if vendor in NOTATIONS else None
+    notation = {"kuka": "{ status = S }", "abb": "{ cfx = N }", "fanuc": '"N U T" (F/N, U/D, T/B)'}.get(vendor)
+    expected = f'an integer 0..7, "taught", "auto"{f" or {notation}" if notation else ""}'
+    if isinstance(value, dict):
+        if key not in ("status", "cfx") or set(value) != {key}:
+            raise read.fail("config", f"expected {expected} for the {robot}, got a table of {', '.join(map(str, value)) or 'nothing'}")
+        number = read._integer(value[key], f"config.{key}", 0, 7)
+        return _slot(read, robot, number, f"config.{key}")
+    if isinstance(value, str):
+        flags = " ".join(value.upper().split())
+        if key != "flags" or not re.fullmatch(r"[FN] [UD] [TB]", flags):
+            raise read.fail("config", f"expected {expected}, got {_kind(value)}")
+        return _slot(read, robot, flags, "config")
+    return read._integer(value, "config", 0, 7)
+
+
+def _slot(read: _Reader, robot: str, value: int | str, key: str) -> int:
+    try:
+        return slot_of(load_robot(robot), value)
+    except ValueError as error:
+        raise read.fail(key, str(error)) from None
 
 
 def _grid(read: _Reader, table: dict, name: str) -> tuple[tuple[int, int], tuple[float, float]]:

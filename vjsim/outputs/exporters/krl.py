@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...model.geometry import inverse, matrix_to_abc, wrap_angle
+from ...model.configs import kuka_status
+from ...model.geometry import inverse, matrix_to_abc
 from ...model.robots import Robot
 from .sequence import MotionSequence, moves_of
 from .text import fixed, header, identifier, point_title
@@ -58,14 +59,8 @@ def program_name(text: str) -> str:
 
 
 def status_turn(robot: Robot, q: np.ndarray) -> tuple[int, int]:
-    """KUKA status S and turn T of joint values ``q`` ``(6,)`` [rad]."""
-    p = robot.opw
-    behind = int(robot.configuration(q)) % 4 >= 2  # θ1 branch ii: the wrist centre behind axis 1
-    phi = wrap_angle((-p.forearm_angle + p.offsets[2]) * p.signs[2])  # A3 with the arm stretched
-    bits = (behind, wrap_angle(q[2] - phi) >= 0.0, wrap_angle(q[4]) < 0.0)
-    status = sum(int(b) << i for i, b in enumerate(bits))
-    turn = sum(int(qi < 0.0) << i for i, qi in enumerate(q))
-    return status, turn
+    """KUKA status S (:func:`vjsim.model.configs.kuka_status`) and turn T of joint values ``q`` ``(6,)`` [rad]."""
+    return kuka_status(robot, q), sum(int(qi < 0.0) << i for i, qi in enumerate(q))
 
 
 def _axis(q: np.ndarray) -> str:

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ...model.kinematics import configuration_geometry
+from ...model.configs import abb_cfx
 from ...model.robots import Robot
 from .sequence import MotionSequence, check_unambiguous, moves_of
 from .text import fixed, header, identifier, point_title
@@ -65,8 +65,7 @@ def confdata(robot: Robot, q: np.ndarray) -> tuple[int, int, int, int]:
     """ABB's [cf1, cf4, cf6, cfx] of joint values ``q`` ``(6,)`` [rad] (the module docstring)."""
     qc = robot.controller_joints(q)
     cf1, cf4, cf6 = (int(np.floor(qc[j] / (np.pi / 2) + 1e-12)) for j in (0, 3, 5))
-    behind_axis1, behind_arm = configuration_geometry(robot.opw, q)
-    return cf1, cf4, cf6, 4 * int(behind_axis1) + 2 * int(behind_arm) + int(qc[4] < 0.0)
+    return cf1, cf4, cf6, abb_cfx(robot, q)
 
 
 def _quaternion(R: np.ndarray) -> str:

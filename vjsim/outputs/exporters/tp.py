@@ -38,6 +38,7 @@ import numpy as np
 
 from ..._version import __version__
 from ...errors import InputError
+from ...model.configs import fanuc_flags
 from ...model.geometry import matrix_to_abc, pose
 from ...model.kinematics import configuration_geometry
 from ...model.robots import Robot
@@ -57,10 +58,8 @@ TURN_BOUNDARY = 1e-6  # [deg] a turn-number joint this near ±180° + k·360° h
 def config(robot: Robot, q: np.ndarray) -> str:
     """FANUC's CONFIG string of joint values ``q`` ``(6,)`` [rad] (the module docstring)."""
     qc = np.degrees(robot.controller_joints(q))
-    behind_axis1, behind_arm = configuration_geometry(robot.opw, q)
     turns = (int(np.floor((qc[j] + 180.0) / 360.0)) for j in (3, 4, 5))
-    flags = f"{'F' if qc[4] > 0.0 else 'N'} {'U' if behind_arm == behind_axis1 else 'D'} {'B' if behind_axis1 else 'T'}"  # (B: never written, unsettled())
-    return flags + "".join(f", {t}" for t in turns)
+    return fanuc_flags(robot, q) + "".join(f", {t}" for t in turns)  # (B: never written, unsettled())
 
 
 def unsettled(robot: Robot, q: np.ndarray) -> str | None:
