@@ -189,7 +189,7 @@ def test_lift_through_the_wrist_singularity_fails_and_is_never_admissible():
     the wrist through A5 = 0 (0.04° at a sample; in one configuration A5 bounces off 0 where the
     arm would have to flip): the controller would stop there. It fails `singularity` in the
     descent and the lift, with the step and A5; the optimiser finds an α that keeps 2°."""
-    from vjsim.app.pipeline import build_program
+    from vjsim.plan.program import build_program
 
     text = kr6_cell("wrist", (1, 1)).replace("xyz = [300.0, -60.0, 0.0]", "xyz = [480.0, 50.0, -170.0]").replace("height = 100.0", "height = 100.0\nalpha = 17.19")
     task = parse_task_text(text, "wrist.toml")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from cells import kr6_cell
 
-from vjsim.app.pipeline import build_program, optimize_task
+from vjsim.app.pipeline import optimize_task
 from vjsim.cell.replay import LOOKAHEAD, LOOKAHEAD_ARM, Replayer, _replay_points, replay_cell, replay_program
 from vjsim.cell.scene import build_cell
 from vjsim.errors import InputError
@@ -16,6 +16,7 @@ from vjsim.model.robots import load_robot
 from vjsim.model.task import parse_task_text
 from vjsim.plan.glide import NORMAL_SLACK
 from vjsim.plan.lift import LiftGeometry
+from vjsim.plan.program import build_program
 
 CELL = kr6_cell("cell", (3, 3), place=True)
 KR6 = load_robot("kr6r700sixx")

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from vjsim.app.cli import main
-from vjsim.app.pipeline import build_program
 from vjsim.cell.replay import replay_program
 from vjsim.cell.report import report_dict, write_report
 from vjsim.cell.scene import build_cell
@@ -20,7 +19,7 @@ from vjsim.model.robots import load_robot
 from vjsim.model.task import Obstacle, builtin_task_path, parse_task_text
 from vjsim.plan.lift import FingerGeometry, LiftGeometry
 from vjsim.plan.optimize import optimize_grid
-from vjsim.plan.program import RackLift, program_json, read_program, write_program
+from vjsim.plan.program import RackLift, build_program, program_json, read_program, write_program
 
 CYCLE = ["approach", "descend", "grip", "lift", "place", "insert", "release", "withdraw"]
 

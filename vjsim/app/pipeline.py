@@ -21,7 +21,7 @@ from ..model.task import TAUGHT, Task
 from ..plan.cycletime import fastest_lifts
 from ..plan.lift import FingerGeometry, LiftGeometry
 from ..plan.optimize import GridSolution, OptimizerOptions, optimize_grid, reoptimize, taught_program
-from ..plan.program import FINGER_CAP, Program, ProgramPoint, RackLift, program_json
+from ..plan.program import Program, RackLift, build_program, program_json
 
 PLOT_FILES = ("workspace_map.png", "reachability_before.png", "reachability_after.png", "orientation_field.png")
 CYCLE_PLOT = "cycle_time.png"  # written with the validation
@@ -89,38 +89,6 @@ def check_memory(task: Task, lifts_at_once: int) -> None:
     raise EnvironmentUnsupported(f"{task.source}: box.count, lift.steps: {task.count[0]} x {task.count[1]} points lifted in {task.lift_steps} steps "
                                  f"(up to {near} tubes near the fingers) need about {need / 2**30:.1f} GiB (estimate), this machine has "
                                  f"{have / 2**30:.1f} GiB available; split the box into smaller tasks, or lift in fewer steps")  # fmt: skip
-
-
-def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution, racks: list[RackLift] | None = None) -> Program:
-    """Assemble the program from the optimiser's solution and the taught ('before') evaluation;
-    ``racks``: each point's rack slot lift in a re-rack task (:func:`fill_rack`; a point whose slot
-    cannot be filled is not admissible)."""
-    racks = racks or [None] * task.n_points
-    indices = task.grid_indices()
-    alphas = geometry.sample_alphas(solution.alpha0, solution.alpha1)
-    poses = geometry.tcp_poses(np.arange(len(indices)), alphas)
-    r = solution.result
-    points = [
-        ProgramPoint(
-            index=(int(indices[i, 0]), int(indices[i, 1])),
-            config=int(solution.config[i]),
-            alpha=(float(solution.alpha0[i]), float(solution.alpha1[i])),
-            admissible=bool(r.admissible[i]) and (racks[i] is None or racks[i].admissible),
-            slack=float(r.slack[i]),
-            limit_violation=float(r.violation[i]),
-            margin=float(r.margin[i]),
-            poses=poses[i],
-            q=r.q[i],
-            jump=float(r.jump[i]),
-            speed=float(r.speed[i]),
-            finger=float(min(r.finger[i], FINGER_CAP)),
-            wrist=float(r.wrist[i]),
-            accel=float(r.accel[i]),
-            rack=racks[i],
-        )
-        for i in range(len(indices))
-    ]
-    return Program(task, task.T_flange_tcp, points, int(before.result.admissible.sum()))
 
 
 def optimize_task(task: Task, robot: Robot, options: OptimizerOptions | None = None) -> OptimizeOutcome:

@@ -30,7 +30,8 @@ from ..errors import InputError
 from ..files import write_text
 from ..model.robots import Robot
 from ..model.task import Task, task_from_dict
-from .lift import MAX_SAMPLE_STEP, MAX_TURN
+from .lift import MAX_SAMPLE_STEP, MAX_TURN, LiftGeometry
+from .optimize import GridSolution
 
 SCHEMA = "vjsim.plan.program/2"
 SCHEMA_1 = "vjsim.plan.program/1"  # arrays as nested lists; read, no longer written
@@ -140,6 +141,38 @@ class Program:
     @property
     def admissible(self) -> int:
         return sum(p.admissible for p in self.points)
+
+
+def build_program(task: Task, geometry: LiftGeometry, solution: GridSolution, before: GridSolution, racks: list[RackLift] | None = None) -> Program:
+    """Assemble the program from the optimiser's solution and the taught ('before') evaluation;
+    ``racks``: each point's rack slot lift in a re-rack task (:func:`fill_rack`; a point whose slot
+    cannot be filled is not admissible)."""
+    racks = racks or [None] * task.n_points
+    indices = task.grid_indices()
+    alphas = geometry.sample_alphas(solution.alpha0, solution.alpha1)
+    poses = geometry.tcp_poses(np.arange(len(indices)), alphas)
+    r = solution.result
+    points = [
+        ProgramPoint(
+            index=(int(indices[i, 0]), int(indices[i, 1])),
+            config=int(solution.config[i]),
+            alpha=(float(solution.alpha0[i]), float(solution.alpha1[i])),
+            admissible=bool(r.admissible[i]) and (racks[i] is None or racks[i].admissible),
+            slack=float(r.slack[i]),
+            limit_violation=float(r.violation[i]),
+            margin=float(r.margin[i]),
+            poses=poses[i],
+            q=r.q[i],
+            jump=float(r.jump[i]),
+            speed=float(r.speed[i]),
+            finger=float(min(r.finger[i], FINGER_CAP)),
+            wrist=float(r.wrist[i]),
+            accel=float(r.accel[i]),
+            rack=racks[i],
+        )
+        for i in range(len(indices))
+    ]
+    return Program(task, task.T_flange_tcp, points, int(before.result.admissible.sum()))
 
 
 def program_to_dict(program: Program) -> dict[str, Any]:
