@@ -23,7 +23,7 @@ from ..outputs.cameras import CAMERAS
 
 ROUND_TRIP_TOLERANCE = 1e-9  # m and rad
 LOCAL_WORKERS_PER_CORE = 4  # the most Dask worker processes of a local cluster per core (study --workers)
-DRAWS_NOTHING = ("robots", "optimize", "validate", "export", "place", "study")  # commands that never need OpenGL
+DRAWS_NOTHING = ("robots", "optimize", "validate", "export", "import", "place", "study")  # commands that never need OpenGL
 DEMO_TUBES = 8  # tubes of one row the demo films in real time (at ~1.7 s a tube, a whole row of 25 took 840 frames)
 
 
@@ -137,6 +137,33 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     if args.strict and program.admissible < len(program.points):
         print(f"  --strict: {len(program.points) - program.admissible} points are not admissible")
         return EXIT_CHECK_FAILED
+    return EXIT_OK
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from ..files import prepare_output_dir, refuse_inputs, write_set
+    from ..imports.krl import read_krl
+    from ..model.robots import load_robot
+    from ..model.task import load_task
+    from ..plan.program import program_json
+
+    task = load_task(args.task)
+    if task.config is None or task.config < 0:
+        raise InputError('expected a task in one configuration: its slot comes from each point\'s lift top in the file; "auto" and "taught" do not apply', source=task.source, key="config")
+    source = Path(args.program)
+    if source.suffix.lower() != ".src":
+        raise InputError("expected a KRL program (NAME.src, its NAME.dat beside it)", source=str(source))
+    program = read_krl(source, task, load_robot(task.robot))
+    target = Path(args.out) / "program.json"
+    refuse_inputs([target])
+    folder = prepare_output_dir(args.out, "--out")
+    text = program_json(program)
+    written = write_set({folder / "program.json": lambda path: path.write_text(text, encoding="utf-8")})
+    left = len(program.points) - program.admissible
+    print(f"imported {source}: {program.admissible} grid points commanded, {left} not in it; motion parameters and waits from the file")
+    for path in written:
+        print(f"  wrote {path}")
+    print(f"  prove it: vjsim validate {folder / 'program.json'}")
     return EXIT_OK
 
 
@@ -643,6 +670,12 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--report", metavar="F", help="the validation report of this program (default: report.json beside it); a program whose proof failed is not exported")
     export.add_argument("--only-passed", action="store_true", help="leave the failed points out, prove the rest again (the cycle changes without them) and export it if it passes")
     export.set_defaults(run=_cmd_export, inputs={"program": "PROGRAM", "report": "--report"})
+
+    imp = sub.add_parser("import", help="read a controller program (KRL .src/.dat) back into program.json, in a task's cell, for the proof")
+    imp.add_argument("program", help="NAME.src (its NAME.dat beside it)")
+    imp.add_argument("--task", required=True, help="the task whose cell, box and lift the program is for (one configuration)")
+    imp.add_argument("--out", required=True, metavar="DIR", help="output folder for program.json")
+    imp.set_defaults(run=_cmd_import, inputs={"program": "PROGRAM", "task": "--task"})
 
     render = sub.add_parser("render", help="render the unload off-screen to mp4 or gif (EGL or OSMesa)")
     render.add_argument("program", help="program.json")
