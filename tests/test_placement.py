@@ -13,6 +13,7 @@ from vjsim.app.cli import main
 from vjsim.app.placement import Evaluator, better, place_box, placed_task, placed_task_text
 from vjsim.cell.replay import replay_program
 from vjsim.cell.scene import build_cell
+from vjsim.cell.statics import box_overlaps, static_overlaps
 from vjsim.model.robots import load_robot
 from vjsim.model.task import load_task, parse_task_text
 from vjsim.outputs.exporters import ExportOptions, export_program
@@ -80,7 +81,7 @@ def test_placed_program_is_what_the_placement_promised_and_validates(small):
     program = result.program
     assert program.task == placed and program.admissible >= result.after.admissible
     assert min(p.margin for p in program.points if p.admissible) == pytest.approx(result.after.objective, abs=1e-12)
-    assert build_cell(placed, PAPER, visuals=False, pool=1).static_overlaps() == []
+    assert static_overlaps(build_cell(placed, PAPER, visuals=False, pool=1)) == []
     replay = replay_program(program, PAPER)
     failed = [(p.index, f.check) for p in replay.points for f in p.failures if f.check != "not_admissible"]
     assert failed == [], failed
@@ -110,8 +111,8 @@ def test_a_box_inside_the_robot_is_never_chosen():
     cell = build_cell(task, PAPER, visuals=False, pool=1)
     for c in overlapping[:5] + [c for c in result.screened if c.admissible >= 0][:5]:  # the moved box against a cell built there
         moved = placed_task(task, np.array(c.offset))
-        assert bool(cell.box_overlaps(moved.T_base_box)) == bool(build_cell(moved, PAPER, visuals=False, pool=1).static_overlaps()) == (c.admissible < 0)
-    assert result.after.admissible > 0 and build_cell(result.task, PAPER, visuals=False, pool=1).static_overlaps() == []
+        assert bool(box_overlaps(cell, moved.T_base_box)) == bool(static_overlaps(build_cell(moved, PAPER, visuals=False, pool=1))) == (c.admissible < 0)
+    assert result.after.admissible > 0 and static_overlaps(build_cell(result.task, PAPER, visuals=False, pool=1)) == []
 
 
 def test_reach_table_screen_counts_what_the_optimiser_admits(small):

@@ -11,6 +11,7 @@ from cells import kr6_cell
 from vjsim.app.pipeline import optimize_task
 from vjsim.cell.replay import LOOKAHEAD, LOOKAHEAD_ARM, Replayer, _replay_points, replay_cell, replay_program
 from vjsim.cell.scene import build_cell
+from vjsim.cell.statics import static_overlaps
 from vjsim.errors import InputError
 from vjsim.model.robots import load_robot
 from vjsim.model.task import parse_task_text
@@ -465,15 +466,15 @@ def test_an_obstacle_through_standing_tubes_is_a_cell_overlap(clean):
     how many more; one through a single tube names that tube."""
     for size, tubes in (("[130.0, 6.0, 6.0]", r"tube_[012]_1 \(and 2 more tubes\)"), ("[6.0, 6.0, 6.0]", r"tube_1_1")):  # (three tubes 9 mm deep: the last bit picks one)
         crowded = parse_task_text(_with(CELL, f"[[scene.obstacle]]\nxyz = [360.0, 0.0, -40.0]\nsize = {size}\n"), "crowded.toml")
-        ((tube, obstacle, distance),) = replay_cell(crowded, KR6).static_overlaps()
+        ((tube, obstacle, distance),) = static_overlaps(replay_cell(crowded, KR6))
         assert re.fullmatch(tubes, tube) and obstacle == "obstacle_0" and distance == pytest.approx(-9e-3, abs=1e-6)
 
 
 def test_box_moved_into_the_robot_base_overlaps_it():
     task = parse_task_text(CELL, "cell.toml")
-    assert build_cell(task, KR6, visuals=False, pool=1).static_overlaps() == []
+    assert static_overlaps(build_cell(task, KR6, visuals=False, pool=1)) == []
     inside = dataclasses.replace(task, box_xyz=(-0.05, -0.05, 0.1))
-    overlaps = build_cell(inside, KR6, visuals=False, pool=1).static_overlaps()
+    overlaps = static_overlaps(build_cell(inside, KR6, visuals=False, pool=1))
     assert {(a, b) for a, b, _ in overlaps if a == "box"} == {("box", "base_link"), ("box", "pedestal")} and all(d < -0.01 for *_, d in overlaps)
     assert [b for a, b, _ in overlaps if a != "box"] == ["base_link"] and re.fullmatch(r"tube_\d_\d \(and 8 more tubes\)", overlaps[-1][0])  # the standing tubes too
 
@@ -720,7 +721,7 @@ def test_thin_plates_at_random_instants_are_all_caught(clean):
         plate = f"[[scene.obstacle]]\nxyz = [{', '.join(f'{x:.6f}' for x in centre * 1e3)}]\nabc = [{', '.join(f'{x:.4f}' for x in abc)}]\nsize = [30.0, 30.0, 0.3]\n"
         crowded = parse_task_text(_with(CELL, plate), "plate.toml")
         plated = replay_cell(crowded, KR6)
-        if plated.static_overlaps():
+        if static_overlaps(plated):
             continue
         report = _replay_points([k], clean, Replayer(plated, KR6, LiftGeometry.from_task(crowded), 1e-3))[0]
         instant = t.start + s * t.duration

@@ -14,6 +14,7 @@ from vjsim.app.cli import main
 from vjsim.cell.replay import replay_program
 from vjsim.cell.report import report_dict, write_report
 from vjsim.cell.scene import build_cell
+from vjsim.cell.statics import static_overlaps
 from vjsim.errors import InputError
 from vjsim.model.robots import load_robot
 from vjsim.model.task import Obstacle, builtin_task_path, parse_task_text
@@ -101,7 +102,7 @@ def test_an_obstacle_through_the_rack_fails_the_cell(rerack):
     slot = np.array([task.place_xyz[0] + 0.02, task.place_xyz[1] + 0.04, task.place_xyz[2] - 0.04])
     blocked = dataclasses.replace(task, scene=dataclasses.replace(task.scene, obstacles=(Obstacle(tuple(slot), (0.0, 0.0, 0.0), (0.004, 0.004, 0.2)),)))
     cell = build_cell(blocked, load_robot(task.robot), visuals=False)
-    overlaps = cell.static_overlaps()
+    overlaps = static_overlaps(cell)
     assert any(a.startswith("rack_tube_1_2") and b == "obstacle_0" for a, b, _ in overlaps), overlaps
 
 

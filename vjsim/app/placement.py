@@ -16,7 +16,7 @@ Two evaluations:
 - the **exact** evaluation: the full optimiser (:func:`vjsim.app.pipeline.optimize_task`), and a point
   counts only where the arm and open gripper stay clear of the box, table, pedestal, obstacles
   and of themselves along its cycle — the lift's samples and the PTP motions to it and on to the
-  drop-off (:func:`motion_samples`; MuJoCo, :meth:`vjsim.cell.scene.CellModel.arm_hits`).
+  drop-off (:func:`motion_samples`; MuJoCo, :func:`vjsim.cell.statics.arm_hits`).
 
 Search (:data:`SEARCH`): a scrambled Sobol design of placements over the region and C0 itself,
 screened; compass (pattern) searches from the best of them, also screened (each iteration tries
@@ -50,6 +50,7 @@ from scipy.stats import qmc
 from tqdm import tqdm
 
 from ..cell.scene import build_cell
+from ..cell.statics import arm_hits, box_overlaps, static_overlaps
 from ..files import write_set
 from ..model.geometry import abc_to_matrix, matrix_to_abc, rot_x, rotation_angle_between, wrap_angle
 from ..model.robots import Robot
@@ -322,7 +323,7 @@ class Evaluator:
         interpenetrate a fixed object (None otherwise)."""
         task = placed_task(self.task, offset)
         move = move_size(self.task, offset)
-        overlapping = Candidate(tuple(offset), -1, -np.inf, move, False) if self.cell.box_overlaps(task.T_base_box) else None
+        overlapping = Candidate(tuple(offset), -1, -np.inf, move, False) if box_overlaps(self.cell, task.T_base_box) else None
         return task, move, overlapping
 
     def _screen_table(self, offset: np.ndarray, task: Task, move: float) -> Candidate:
@@ -371,13 +372,13 @@ class Evaluator:
         move = move_size(self.task, offset)
         outcome = optimize_task(task, self.robot)
         cell = build_cell(task, self.robot, visuals=False, pool=1)
-        if cell.static_overlaps():
+        if static_overlaps(cell):
             return Candidate(tuple(offset), -1, -np.inf, move, True), outcome
         program = outcome.program
         ok = np.array([p.admissible for p in program.points])
         if ok.any():
             samples = motion_samples(task, self.robot, program, cell.reach)
-            hits = cell.arm_hits(np.concatenate(samples))
+            hits = arm_hits(cell, np.concatenate(samples))
             ends = np.cumsum([len(s) for s in samples])
             ok[np.flatnonzero(ok)] = [not hits[end - len(s) : end].any() for s, end in zip(samples, ends)]
         return Candidate(tuple(offset), int(ok.sum()), self._value(program, ok, cell), move, True), outcome

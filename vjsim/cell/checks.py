@@ -408,5 +408,7 @@ def same_drop_off(mine: Task, cell: CellModel, report: CellReport) -> None:
 
 @check("cell_overlap", "the box, a rack, their tables, the pedestal, the obstacles, the robot's base and the tubes (a rack's where they will stand) do not interpenetrate", scope="cell")
 def cell_overlap(mine: Task, cell: CellModel, report: CellReport) -> None:
-    for a, b, distance in cell.static_overlaps():
+    from .statics import static_overlaps  # (MuJoCo's distances: the checks load without the cell)
+
+    for a, b, distance in static_overlaps(cell):
         report.fail("cell_overlap", "cell", np.array([0]), f"{a} and {b} interpenetrate by {-distance * 1e3:.1f} mm", bodies=(a, b))

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from ..model.geometry import norm3
+from ..model.geometry import matrix_to_quat, norm3, quat_to_matrix
 from ..model.mjcf import BODIES, mounting_height, robot_spec
 from ..model.robots import Robot
 from ..model.task import Task
@@ -366,106 +366,6 @@ class CellModel:
         body = int(self.model.geom_bodyid[geom])
         return self.geom_name(geom) if body == 0 else mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
 
-    @cached_property
-    def static_objects(self) -> dict[str, np.ndarray]:
-        """The cell's fixed objects and their collision geoms: ``box`` (floor, walls, table), a
-        ``rack`` likewise, the pedestal, each obstacle, and each robot link welded to the world (its base)."""
-        m = self.model
-        objects: dict[str, list[int]] = {}
-        for g in np.flatnonzero((m.geom_contype > 0) | (m.geom_conaffinity > 0)):
-            body = int(m.geom_bodyid[g])
-            if body == 0:
-                name = self.geom_name(int(g))
-                name = "box" if name.startswith("box_") or name == "table" else "rack" if name.startswith("rack_") else name
-            elif m.body_weldid[body] == 0 and m.body_mocapid[body] < 0:
-                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
-            else:
-                continue
-            objects.setdefault(name, []).append(int(g))
-        return {name: np.array(geoms) for name, geoms in objects.items()}
-
-    def static_overlaps(self, depth: float = STATIC_TOUCH, T_move: np.ndarray | None = None) -> list[tuple[str, str, float]]:
-        """Pairs of fixed objects (:meth:`static_objects`, and the standing tubes against all but
-        the box they stand in) that interpenetrate by more than ``depth`` [m], with their signed
-        distance [m]; a tube by its grid point, the deepest of an object's tubes with how many
-        there are. MuJoCo never collides two bodies welded to the world, nor a standing tube with
-        them, so no replay contact sees these: ``mj_geomDistance`` measures each pair.
-        ``T_move`` ``(4, 4)``: the tubes moved by it (with the box, :meth:`box_overlaps`)."""
-        data = mujoco.MjData(self.model)
-        mujoco.mj_kinematics(self.model, data)
-        objects = list(self.static_objects.items())
-        found = []
-        for i, (a, geoms_a) in enumerate(objects):
-            for b, geoms_b in objects[i + 1 :]:
-                distance = min(mujoco.mj_geomDistance(self.model, data, int(ga), int(gb), 0.01, None) for ga in geoms_a for gb in geoms_b)
-                if distance < -depth:
-                    found.append((a, b, float(distance)))
-        return found + self._tube_overlaps(data, objects, depth, np.eye(4) if T_move is None else T_move)
-
-    def _tube_overlaps(self, data: mujoco.MjData, objects: list[tuple[str, np.ndarray]], depth: float, T_move: np.ndarray) -> list[tuple[str, str, float]]:
-        """:meth:`static_overlaps` of the tubes wherever they can stand (the box's moved by ``T_move``): the first tube slot
-        posed at each tube that comes within bounding spheres of an object, in ``data``."""
-        m, sc, slot = self.model, self.task.scene, int(self.slot_geoms[0])
-        home = self.tube_home
-        moved = home == "box"
-        centres = self.tube_pos.copy()
-        centres[moved] = centres[moved] @ T_move[:3, :3].T + T_move[:3, 3]
-        found = []
-        for name, geoms in objects:
-            gaps = np.min([norm3(*(centres - data.geom_xpos[g]).T) - m.geom_rbound[g] for g in geoms], axis=0) - np.hypot(sc.tube_radius, sc.tube_height / 2)
-            overlaps = []
-            for k in np.flatnonzero((gaps < 0.0) & (home != name)):  # (a tube stands on its own box's floor, within its walls: the task file's checks)
-                data.geom_xpos[slot] = centres[k]
-                data.geom_xmat[slot] = ((T_move[:3, :3] if moved[k] else np.eye(3)) @ _matrix(self.tube_quat[k])).ravel()
-                distance = min(mujoco.mj_geomDistance(m, data, int(g), slot, 0.01, None) for g in geoms)
-                if distance < -depth:
-                    overlaps.append((float(distance), int(k)))
-            if overlaps:
-                distance, k = min(overlaps)
-                more = f" (and {len(overlaps) - 1} more tubes)" if len(overlaps) > 1 else ""
-                found.append((self.tube_name(k) + more, name, distance))
-        return found
-
-    def box_overlaps(self, T_base_box: np.ndarray) -> list[tuple[str, str, float]]:
-        """:meth:`static_overlaps` with the box (floor, walls and table) moved to the box frame
-        ``T_base_box`` ``(4, 4)``; the model is restored afterwards."""
-        m = self.model
-        geoms = self.static_objects["box"]
-        pos, quat, same = m.geom_pos[geoms].copy(), m.geom_quat[geoms].copy(), m.geom_sameframe[geoms].copy()
-        T = np.zeros((len(geoms), 4, 4))
-        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = Rotation.from_quat(quat, scalar_first=True).as_matrix(), pos, 1.0
-        moved = T_base_box @ np.linalg.inv(self.task.T_base_box) @ T
-        try:  # the compiler marked geoms aligned with the world "same frame": MuJoCo would ignore their new orientation
-            m.geom_pos[geoms], m.geom_quat[geoms], m.geom_sameframe[geoms] = moved[:, :3, 3], _quat(moved[:, :3, :3]), 0
-            return self.static_overlaps(T_move=T_base_box @ np.linalg.inv(self.task.T_base_box))
-        finally:
-            m.geom_pos[geoms], m.geom_quat[geoms], m.geom_sameframe[geoms] = pos, quat, same
-
-    def arm_hits(self, q: np.ndarray) -> np.ndarray:
-        """Whether the arm or the open gripper interpenetrates a fixed object of the cell
-        (:meth:`static_objects`) or itself (the pairs the model does not exclude) at joint
-        values ``q`` ``(N, 6)`` [rad]; ``(N,)`` bool. No tube stands and none is held."""
-        m, d = self.model, mujoco.MjData(self.model)
-        fixed = np.zeros(m.ngeom, bool)
-        for geoms in self.static_objects.values():
-            fixed[geoms] = True
-        moving = self.moving_geoms & (m.geom_contype > 0)
-        moving[self.carried_geoms] = False
-        d.qpos[self.finger_qpos] = self.task.gripper.stroke
-        hits = np.zeros(len(q), bool)
-        for i, qi in enumerate(np.asarray(q, dtype=float)):
-            d.qpos[self.qpos_adr] = qi
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_collision(m, d)
-            if not d.ncon:
-                continue
-            contacts = d.contact  # (building it costs ~0.1 ms: only where there are contacts, and classified only where one interpenetrates)
-            dist = contacts.dist[: d.ncon]
-            if dist.min() < 0.0:
-                g1, g2 = contacts.geom[: d.ncon, 0], contacts.geom[: d.ncon, 1]
-                hits[i] = bool(np.any((dist < 0.0) & ((fixed[g1] | moving[g1]) & moving[g2] | moving[g1] & fixed[g2])))
-        return hits
-
     def pose(self, data: mujoco.MjData, q: np.ndarray, opening: float, T_base_tcp: np.ndarray, holding: bool) -> None:
         """Set ``data``'s joints for one sample: the arm ``q`` ``(6,)`` [rad], the fingers' ``opening``
         [m], and the carried tube in the fingers at the TCP pose ``(4, 4)`` while ``holding``, else
@@ -485,7 +385,7 @@ class CellModel:
     def tube_poses(self, T_base_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Centres ``(..., 3)`` and quaternions (w, x, y, z) ``(..., 4)`` of the held tube (its frame
         is the TCP's) for TCP poses ``(..., 4, 4)``."""
-        return self.tube_centres(T_base_tcp), _quat(T_base_tcp[..., :3, :3])
+        return self.tube_centres(T_base_tcp), matrix_to_quat(T_base_tcp[..., :3, :3])
 
 
 def _stamped(count: np.ndarray, lo: np.ndarray, hi: np.ndarray, motion: np.ndarray, motions: int) -> np.ndarray:
@@ -505,11 +405,6 @@ def _stamped(count: np.ndarray, lo: np.ndarray, hi: np.ndarray, motion: np.ndarr
     stamps = np.bincount(flat, weight, minlength=motions * (size[0] + 1) * (size[1] + 1)).reshape(motions, size[0] + 1, size[1] + 1)  # (exact: small integers)
     near[:, origin[0] : origin[0] + size[0], origin[1] : origin[1] + size[1]] = stamps.cumsum(axis=1).cumsum(axis=2)[:, : size[0], : size[1]] > 0
     return near.reshape(motions, -1)
-
-
-def _matrix(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrix ``(3, 3)`` of a quaternion (w, x, y, z)."""
-    return Rotation.from_quat(np.roll(np.asarray(quat, dtype=float), -1)).as_matrix()
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -541,13 +436,6 @@ def rigid_travel(pos: np.ndarray, rot: np.ndarray, corners: np.ndarray) -> np.nd
     return norm3(step[..., 0], step[..., 1], step[..., 2]) + chord * across
 
 
-def _quat(R: np.ndarray) -> np.ndarray:
-    """Quaternions (w, x, y, z) ``(..., 4)`` of rotation matrices ``(..., 3, 3)``."""
-    R = np.asarray(R, dtype=float)
-    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
-    return np.roll(xyzw, 1, axis=-1).reshape(R.shape[:-2] + (4,))
-
-
 def _collider(geom, group: tuple[int, int], margin: float) -> None:
     geom.contype, geom.conaffinity = group
     geom.margin = margin
@@ -572,7 +460,7 @@ def box_geom(spec: mujoco.MjSpec, body, name: str, half_size, **pose):
 
 def _add_box(spec: mujoco.MjSpec, body, name: str, T: np.ndarray, half_size, group, rgba, margin: float) -> None:
     """A box collider at pose ``T`` ``(4, 4)`` in ``body``'s frame (:func:`box_geom`)."""
-    geom = box_geom(spec, body, name, half_size, pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), rgba=list(rgba))
+    geom = box_geom(spec, body, name, half_size, pos=list(T[:3, 3]), quat=list(matrix_to_quat(T[:3, :3])), rgba=list(rgba))
     _collider(geom, group, margin)
     geom.group = 1
 
@@ -588,10 +476,10 @@ def _add_gripper(spec: mujoco.MjSpec, task: Task, margin: float) -> None:
     g, sc = task.gripper, task.scene
     site = spec.site("attachment_site")
     flange = site.parent
-    T_link_flange = _offset(Rotation.from_quat(np.roll(site.quat, -1)).as_matrix(), site.pos)
+    T_link_flange = _offset(quat_to_matrix(site.quat), site.pos)
     T_link_tcp = T_link_flange @ task.T_flange_tcp
     root = g.grip_depth - g.finger_length  # finger roots and housing bottom, along the tool z from the tube top
-    gripper = flange.add_body(name="gripper", pos=list(T_link_tcp[:3, 3]), quat=list(_quat(T_link_tcp[:3, :3])))
+    gripper = flange.add_body(name="gripper", pos=list(T_link_tcp[:3, 3]), quat=list(matrix_to_quat(T_link_tcp[:3, :3])))
     dark = [0.25, 0.25, 0.28, 1.0]
     housing = box_geom(spec, gripper, "gripper_housing", [x / 2 for x in g.body], pos=[0, 0, root - g.body[2] / 2], rgba=dark)
     top = np.array([0.0, 0.0, root - g.body[2]])
@@ -642,7 +530,7 @@ def _add_box_and_tubes(spec: mujoco.MjSpec, task: Task, tube_rgba: np.ndarray | 
     _add_crate(spec, task, "box", "table", margin)
     if task.rack is not None:
         _add_crate(spec, task.rack_task(), "rack", "rack_table", margin)
-    quat = list(_quat(task.T_base_box[:3, :3]))
+    quat = list(matrix_to_quat(task.T_base_box[:3, :3]))
     size = [sc.tube_radius, sc.tube_height / 2, 0]
     for j in range(pool):  # mocap bodies: the replay poses them in mjData, and MuJoCo's broad phase sees each apart
         slot = world.add_body(name=f"tube_slot_{j}", pos=list(_slot_park(j)), quat=quat, mocap=True)
@@ -828,7 +716,7 @@ class TubeMeshes:
         for m in meshes:
             g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MESH, m))
             index = np.arange(model.mesh_vertadr[m], model.mesh_vertadr[m] + model.mesh_vertnum[m])
-            world = model.mesh_vert[index].astype(float) @ _matrix(model.geom_quat[g]).T + model.geom_pos[g]
+            world = model.mesh_vert[index].astype(float) @ quat_to_matrix(model.geom_quat[g]).T + model.geom_pos[g]
             local = (world - C[:3, 3]) @ C[:3, :3]
             k, l = (np.rint(local[:, i] / task.pitch[i]).astype(int) for i in (0, 1))
             owner_mesh.append(np.full(len(index), m))
@@ -957,7 +845,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         slot_bodies=np.array(slots),
         slot_mocap=np.array([int(model.body_mocapid[b]) for b in slots]),
         tube_pos=np.concatenate([_tube_centres(grid) for grid in tube_grids(task)]),
-        tube_quat=np.concatenate([np.repeat(_quat(grid.T_base_box[:3, :3])[None], grid.n_points, axis=0) for grid in tube_grids(task)]),
+        tube_quat=np.concatenate([np.repeat(matrix_to_quat(grid.T_base_box[:3, :3])[None], grid.n_points, axis=0) for grid in tube_grids(task)]),
         drawn_tubes=(TubeTexture.of(model, task) if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, "tubes") >= 0 else TubeMeshes.of(model, task)) if visuals else None,
         drawn_rack=TubeMeshes.of(model, task.rack_task(), RACK_TUBES) if visuals and task.rack is not None else None,
         carried_qpos=int(model.jnt_qposadr[model.body_jntadr[carried_body]]),
@@ -1011,7 +899,7 @@ def _chain(model: mujoco.MjModel, carried_body: int) -> tuple[ChainBody, ...]:
             kind = "hinge" if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "slide"
             axis, value = model.jnt_axis[j].copy(), columns[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)]
         chain.append(ChainBody(b, moving.index(parent) if parent in moving else -1, data.xpos[parent].copy(), data.xmat[parent].reshape(3, 3).copy(),
-                               model.body_pos[b].copy(), _matrix(model.body_quat[b]), kind, axis, value, _corners(model, b), *_spheres(model, b)))  # fmt: skip
+                               model.body_pos[b].copy(), quat_to_matrix(model.body_quat[b]), kind, axis, value, _corners(model, b), *_spheres(model, b)))  # fmt: skip
     return tuple(chain)
 
 
@@ -1082,7 +970,7 @@ def _spheres(model: mujoco.MjModel, body: int) -> tuple[np.ndarray, np.ndarray]:
     for g in _colliders(model, body):
         centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
         offsets, radius, piece = box_spheres(half)
-        R = _matrix(model.geom_quat[g])
+        R = quat_to_matrix(model.geom_quat[g])
         spheres.append(np.column_stack([model.geom_pos[g] + (centre + offsets) @ R.T, radius]))
         axes.append(np.broadcast_to((R * piece).T, (len(radius), 3, 3)))
     return np.vstack(spheres), np.concatenate(axes)
@@ -1106,7 +994,7 @@ def box_spheres(half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _corners(model: mujoco.MjModel, body: int) -> np.ndarray:
     """The 8 corners ``(8, 3)`` [m] of a box in ``body``'s frame around its collider boxes (MuJoCo's
     ``geom_aabb``, in each geom's frame); all at the origin for a body without colliders."""
-    out = [model.geom_pos[g] + (model.geom_aabb[g, :3] + _box_corners(model.geom_aabb[g, 3:])) @ _matrix(model.geom_quat[g]).T for g in _colliders(model, body)]
+    out = [model.geom_pos[g] + (model.geom_aabb[g, :3] + _box_corners(model.geom_aabb[g, 3:])) @ quat_to_matrix(model.geom_quat[g]).T for g in _colliders(model, body)]
     if not out:
         return np.zeros((8, 3))
     points = np.vstack(out)

@@ -92,3 +92,15 @@ def rotation_angle_between(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     x, y, z = D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]
     trace = D[..., 0, 0] + D[..., 1, 1] + D[..., 2, 2]
     return np.arctan2(0.5 * norm3(x, y, z), 0.5 * (trace - 1.0))
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Quaternions (w, x, y, z) ``(..., 4)`` of rotation matrices ``(..., 3, 3)`` (MuJoCo's order)."""
+    R = np.asarray(R, dtype=float)
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    return np.roll(xyzw, 1, axis=-1).reshape(R.shape[:-2] + (4,))
+
+
+def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``(3, 3)`` of a quaternion (w, x, y, z)."""
+    return Rotation.from_quat(np.roll(np.asarray(quat, dtype=float), -1)).as_matrix()

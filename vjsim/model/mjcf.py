@@ -30,10 +30,10 @@ from xml.sax.saxutils import quoteattr
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..files import atomic_path, write_text
+from .geometry import matrix_to_quat
 from .meshes import convex_parts
 from .robots import Robot
 from .urdf import read_macro
@@ -181,10 +181,10 @@ def mesh_spec(robot: Robot) -> mujoco.MjSpec:
         else:
             joint = urdf.joints[i - 1]
             T = joint.T_parent_joint
-            body = parent.add_body(name=BODIES[i], pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), gravcomp=1.0)
+            body = parent.add_body(name=BODIES[i], pos=list(T[:3, 3]), quat=list(matrix_to_quat(T[:3, :3])), gravcomp=1.0)
             body.add_joint(name=f"joint_{i}", axis=list(joint.axis), range=[ranges[0][i - 1], ranges[1][i - 1]], damping=20.0, armature=0.1)
         rgba = list(_DARK) if i in (0, 6) else colour
-        pose = {"pos": list(link.T_link_collision[:3, 3]), "quat": list(_quat(link.T_link_collision[:3, :3]))}
+        pose = {"pos": list(link.T_link_collision[:3, 3]), "quat": list(matrix_to_quat(link.T_link_collision[:3, :3]))}
         parts = convex_parts(link.collision)
         for p, (vertices, faces) in enumerate(parts):
             mesh = f"{BODIES[i]}_collision" + (f"_{p}" if len(parts) > 1 else "")
@@ -196,10 +196,10 @@ def mesh_spec(robot: Robot) -> mujoco.MjSpec:
         name = f"{BODIES[i]}_visual"
         spec.add_mesh(name=name, file=str(visual))
         body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, group=2, rgba=rgba, contype=0, conaffinity=0,
-                      pos=list(T_visual[:3, 3]), quat=list(_quat(T_visual[:3, :3])))  # fmt: skip
+                      pos=list(T_visual[:3, 3]), quat=list(matrix_to_quat(T_visual[:3, :3])))  # fmt: skip
         parent = body
     T = urdf.T_link6_flange
-    parent.add_site(name="attachment_site", pos=list(T[:3, 3]), quat=list(_quat(T[:3, :3])), size=[0.005, 0, 0], group=4)
+    parent.add_site(name="attachment_site", pos=list(T[:3, 3]), quat=list(matrix_to_quat(T[:3, :3])), size=[0.005, 0, 0], group=4)
     for a, b in zip(BODIES, BODIES[1:]):
         spec.add_exclude(bodyname1=a, bodyname2=b)
     for j in range(6):
@@ -266,9 +266,3 @@ def robot_spec(robot: Robot, meshes: bool = True) -> mujoco.MjSpec:
     if meshes and robot.description is not None:
         return mesh_spec(robot)
     return mujoco.MjSpec.from_file(str(model_path(robot.name)))
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation matrix ``(3, 3)``."""
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
