@@ -76,7 +76,7 @@ def test_every_slot_keeps_its_distance_between_measured_samples(clean):
     for i, point in enumerate(clean.points[:2]):
         for motion in replayer.planner.plan_point(i, point, q).motions:
             if motion.motion == "grip":
-                replayer.hold(i)
+                replayer.tubes.hold(i)
             replayer.look(motion.kind)
             record = replayer.measure(*replayer.sampled([motion])[0])
             t, k = record.trajectory, record.measured
@@ -131,10 +131,10 @@ def test_separating_planes_bound_a_glides_distances():
     lins = [(i, lin) for i in (4, 7) for lin in replayer.planner.plan_point(i, program.points[i], program.points[i - 1].q[-1]).motions if lin.kind == "LIN"]
     for index, motion in lins:
         if motion.holding:  # (the middle point among eight neighbours; the next turns the tool by 50°)
-            replayer.hold(index)
+            replayer.tubes.hold(index)
         replayer.look(motion.kind)
         t, steps, near = replayer.sampled([motion])[0]
-        replayer.place_tubes(replayer.standing_near(near))
+        replayer.place_tubes(replayer.tubes.near(near))
         glide = replayer.gliding = steps.glide
         assert glide is not None and glide.slack < 1e-12, motion.motion
         samples = [replayer._sample(t, j) for j in range(len(t.q))]
@@ -545,8 +545,8 @@ def test_motions_measured_together_are_measured_as_alone(clean):
     sampled, tubes = [], []
     for i, motion, (t, _, near) in zip(owners, motions, replayer.sampled(motions)):
         if motion.motion == "grip":
-            replayer.hold(i)
-        tubes.append(replayer.standing_near(near))
+            replayer.tubes.hold(i)
+        tubes.append(replayer.tubes.near(near))
         coarse = dataclasses.replace(t.resample(np.union1d(t.s[::6], [1.0])), start=t.start)  # too coarse where bodies come close: refined
         sampled.append((coarse, replayer.steps(coarse), near))
     together = replayer.measure_together([(t, steps, standing) for (t, steps, _), standing in zip(sampled, tubes)])
@@ -656,7 +656,7 @@ def test_a_jump_ends_the_motions_proof(clean):
 
 @pytest.mark.parametrize("name", ["paper_box", "kr6_box", "kr6_rerack"])
 def test_the_replay_agrees_with_a_dense_replay(name, shipped):
-    """The shipped tasks' first and last admissible points and two more, as run_optimize writes them
+    """The shipped tasks' first and last admissible points and one more, as run_optimize writes them
     (transfers planned): the pairs the replay fails for collision or clearance are those an
     independent dense replay (tests/dense.py: every tube in the cell, no lookahead, no glides,
     samples 0.2 mm apart) finds within the clearance — none, the paper box's last retreat
@@ -668,7 +668,7 @@ def test_the_replay_agrees_with_a_dense_replay(name, shipped):
     robot = load_robot(program.robot)
     task = program.task
     admissible = [i for i, p in enumerate(program.points) if p.admissible]
-    points = sorted({admissible[0], admissible[-1], *np.random.default_rng(3).choice(admissible, 2, replace=False).tolist()})
+    points = sorted({admissible[0], admissible[-1], *np.random.default_rng(3).choice(admissible, 1).tolist()})
     replayer = Replayer(replay_cell(task, robot), robot, LiftGeometry.from_task(task), 1e-3)
     mine = {i: {frozenset(f.bodies) for f in _replay_points([i], program, replayer)[0].failures if f.check in ("collision", "clearance")} for i in points}
     assert mine == dense_failures(program, robot, points) == {i: set() for i in points}

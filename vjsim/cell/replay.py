@@ -20,7 +20,7 @@ Why nothing passes through between two measured samples a and b: every point of 
 most Λ between them (the sum of the steps' bounds: a body's against the world, a pair's the one
 relative to the other), so at any instant the slot's pair is at least max(d_a − x, d_b − Λ + x) ≥
 (d_a + d_b − Λ)/2 apart, d_a and d_b its distances at the ends. The replay measures b as far on as
-keeps every slot at least the *reserve*, clearance − step (:meth:`Replayer._limits`), or no
+keeps every slot at least the *reserve*, clearance − step (:meth:`Walk.limits`), or no
 farther on than the step of any body point (where a pair is within the clearance already, which
 is a failure, or the held tube is still seated); with the defaults, clearance = step = 1 mm, the
 reserve is 0: nothing touches in between. Without a lookahead (a cell whose margin is the
@@ -163,6 +163,38 @@ class Sample:
     planes: dict[tuple[int, int], tuple[float, float, int]] = field(default_factory=dict)
 
 
+class StandingTubes:
+    """Which of a cell's tubes stand now, ``now`` ``(N,)`` bool in :attr:`~vjsim.cell.scene.CellModel.tube_pos`'
+    order: the box's until gripped, a rack's slot from the withdraw of its tube on."""
+
+    def __init__(self, cell: CellModel):
+        self.box, self.racked = cell.task.n_points, cell.task.rack is not None
+        self.home = cell.tube_home == "box"
+        self.now = self.home.copy()
+
+    def restore(self) -> None:
+        """Every tube of the box standing again, a rack empty (a cell replays several ranges of points in turn)."""
+        self.now[:] = self.home
+
+    def hold(self, point_index: int) -> None:
+        """Grip the tube of a grid point: it no longer stands (the carried tube takes its place)."""
+        self.now[point_index] = False
+
+    def put(self, point_index: int) -> None:
+        """Leave the tube of a grid point in its rack slot (slot n for point n): it stands there from now on."""
+        self.now[self.box + point_index] = True
+
+    def unloaded(self, point_index: int) -> None:
+        """The tubes as they stand once a grid point's cycle is done: gripped, and in a re-rack task put in its slot."""
+        self.hold(point_index)
+        if self.racked:
+            self.put(point_index)
+
+    def near(self, near: np.ndarray) -> np.ndarray:
+        """The tubes ``(k,)`` that stand now among ``near`` ``(N,)`` bool."""
+        return np.flatnonzero(near & self.now)
+
+
 class Replayer:
     """Runs trajectories through the MuJoCo cell and checks them, measuring only as densely as the
     distances require (the module's proof)."""
@@ -170,7 +202,7 @@ class Replayer:
     def __init__(self, cell: CellModel, robot: Robot, geometry: LiftGeometry, step: float):
         self.robot = robot
         self.step = step
-        self.standing = cell.tube_home == "box"  # (N,): the box's tubes stand, a rack's slots are empty
+        self.tubes = StandingTubes(cell)
         self.kind = "PTP"
         self._adopt(cell)
         strides = {kind: self._margins(kind).min() - self.reserve for kind in LOOKAHEAD}
@@ -344,10 +376,6 @@ class Replayer:
         pairs[:, tool] = self.cell.relative_travel(pos, rot, self.pairs[tool])
         return np.concatenate([travel, pairs], axis=1)
 
-    def standing_near(self, near: np.ndarray) -> np.ndarray:
-        """The grid points ``(k,)`` of the tubes that stand now among ``near`` ``(P,)`` bool."""
-        return np.flatnonzero(near & self.standing)
-
     def place_tubes(self, tubes: np.ndarray) -> None:
         """Fill the tube slots with the standing tubes of grid points ``tubes`` ``(k,)`` (the pool
         grows where they do not fit); the other slots wait below the cell."""
@@ -365,12 +393,12 @@ class Replayer:
 
     def measure(self, t: Trajectory, steps: Steps, near: np.ndarray) -> MotionRecord:
         """:meth:`measure_together` of one motion and its :meth:`sampled` (the standing tubes ``near`` it now)."""
-        return self.measure_together([(t, steps, self.standing_near(near))])[0]
+        return self.measure_together([(t, steps, self.tubes.near(near))])[0]
 
     def measure_together(self, motions: list[tuple[Trajectory, Steps, np.ndarray]]) -> list[MotionRecord]:
         """Pose samples of each motion ``(t, steps, tubes)`` in MuJoCo, with its standing tubes
-        ``tubes`` (:meth:`standing_near`) in the tube slots, until consecutive measured samples are
-        close enough for their distances (:meth:`_limits`); where they are not, the motions are
+        ``tubes`` (:meth:`StandingTubes.near`) in the tube slots, until consecutive measured samples are
+        close enough for their distances (:meth:`Walk.limits`); where they are not, the motions are
         refined together (:meth:`_refined`) and walked again, keeping the samples they have. The
         TCP and the pairs within the clearance at each motion's samples."""
         ts, steps = [t for t, _, _ in motions], [s for _, s, _ in motions]
@@ -384,7 +412,7 @@ class Replayer:
                 t, travel = ts[k], steps[k].travel
                 self.look(t.kind)
                 self.place_tubes(motions[k][2])
-                chosen[k], parts, proofs[k] = self._walk(t, steps[k], measured[k])
+                chosen[k], parts, proofs[k] = Walk(self, t, steps[k], measured[k]).run()
                 self._contacts_complete(t)
                 if parts.max(initial=1) > 1 and attempt < MAX_REFINE:
                     last = attempt == MAX_REFINE - 1  # the last refinement: to the step, as if no distance were known
@@ -411,7 +439,7 @@ class Replayer:
 
     def _record(self, t: Trajectory, measured: dict[float, Sample], chosen: list[int], proof: list[float]) -> MotionRecord:
         """The record of ``t``'s samples ``chosen`` (indices), as ``measured``, with each hop's
-        ``proof`` (:meth:`_walk`): the motion is proven up to its first hop that is not."""
+        ``proof`` (:meth:`Walk.run`): the motion is proven up to its first hop that is not."""
         samples = [measured[t.s[i]] for i in chosen]
         proximity = Proximity()
         for i, sample in zip(chosen, samples):
@@ -422,124 +450,6 @@ class Replayer:
         return MotionRecord(t, np.array([x.tcp_pos for x in samples]), np.array([x.tcp_rot for x in samples]).reshape(-1, 3, 3), proximity, self.clearance,
                             proof[: void[0] if void.size else len(proof)], self.robot, self.cell.task.motion, np.array(chosen),
                             int(chosen[void[0]]) if void.size else None, self.step)  # fmt: skip
-
-    def _walk(self, t: Trajectory, steps: Steps, measured: dict[float, Sample]) -> tuple[list[int], np.ndarray]:
-        """Measure samples of ``t`` from its first to its last, each as far on as the last one's
-        distances allow (:meth:`_limits`; ``measured`` keeps them, by s), and shorter where the
-        far end turns out closer; the samples measured in order, and how many parts each step
-        ``(n − 1,)`` must be split into where even the next sample is too far, and each hop's
-        proof: the step [m] whose samples it is as safe as (at most the step; inf for a hop whose
-        samples are neither close enough for their distances nor a step apart). Without a
-        lookahead, every sample.
-
-        A hop may take every slot two of its strides (in strides: the largest over the slots of
-        each slot's ``travel`` ``(n − 1, S)`` [m] over its stride), and each slot that MuJoCo
-        reported closer at either end only as far as its distances allow; in a glide, the gliding
-        bodies' pairs with what stands still only as far as their separating planes allow (in the
-        way along the glide). Samples no body point travels more than the step between (the bodies'
-        slots) are always close enough."""
-        travel, self.gliding = steps
-        n, fractions = len(t.q), t.s.tolist()
-        parts = np.ones(n - 1, dtype=int)
-
-        def at(k: int) -> Sample:
-            sample = measured.get(fractions[k])
-            if sample is None:
-                sample = measured[fractions[k]] = self._sample(t, k)
-            return sample
-
-        step = self.step * (1 + 1e-9)
-        if self.every:
-            for k in range(n):
-                at(k)
-            hops = travel[:, : len(self.stride)].max(axis=1, initial=0.0)
-            return list(range(n)), parts, np.where(hops <= step, hops, np.inf).tolist()
-        cum = [0.0, *np.cumsum((travel / self.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
-        moved = [0.0, *np.cumsum(travel[:, : len(self.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
-        by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
-        rows: dict[int, list[float]] = {}  # the rows that limits need, as lists (bisect and indexing on them cost a tenth of numpy's)
-        if self.gliding is not None:
-            rows[GLIDE_ROW] = self.gliding.sigma
-
-        def row(slot: int) -> list[float]:
-            if slot not in rows:
-                rows[slot] = by_slot[slot].tolist()
-            return rows[slot]
-
-        known = [k for k, s in enumerate(fractions) if s in measured]
-
-        def farthest(i: int, limits: list[tuple[int, float]] | None) -> int:
-            """The last sample after ``i`` that a hop under ``limits`` may reach (at least the next)."""
-            j = i + 1
-            if limits is not None:
-                j = bisect_right(cum, cum[i] + 2.0 * (1 + 1e-9)) - 1
-                for slot, gap in limits:
-                    travelled = row(slot)
-                    j = min(j, bisect_right(travelled, travelled[i] + gap * (1 + 1e-9)) - 1)
-            return max(i + 1, j, bisect_right(moved, moved[i] + step) - 1)
-
-        def load(i: int, j: int, limits: list[tuple[int, float]] | None) -> float:
-            """The hop's largest travel over what it may travel (≤ 1: it fits), over its limits."""
-            if limits is None:
-                return np.inf
-            worst = (cum[j] - cum[i]) / 2.0
-            for slot, gap in limits:
-                travelled = row(slot)
-                moves = travelled[j] - travelled[i]
-                worst = max(worst, moves / gap if gap > 0 else (np.inf if moves > 0 else 0.0))
-            return worst
-
-        i, here, chosen, proof = 0, at(0), [0], []
-        while i < n - 1:
-            later = bisect_right(known, i)
-            j = min(farthest(i, self._limits(here, here, i, i)), n - 1, known[later] if later < len(known) else n - 1)
-            while True:
-                there = at(j)
-                limits = self._limits(here, there, i, j)
-                worst = load(i, j, limits)
-                hop = moved[j] - moved[i]
-                if worst <= 1 + 1e-9 or hop <= step:
-                    proof.append(min(hop, self.step * worst))  # as safe as samples this far apart (below the step: the README's proof)
-                    break
-                if j == i + 1:
-                    parts[i] = int(np.ceil(min(worst, hop / self.step)))
-                    proof.append(np.inf)  # not proven: refined, or at the last attempt the end of the motion's proof
-                    break
-                j = farthest(i, limits)
-            chosen.append(j)
-            i, here = j, there
-        return chosen, parts, proof
-
-    def _limits(self, a: Sample, b: Sample, i: int, j: int) -> list[tuple[int, float]] | None:
-        """How far a hop between samples ``a`` and ``b`` (indices ``i``, ``j``; ``a`` is ``b``:
-        only a is known) may take the slots whose distances allow less than the two strides it may
-        take every slot (:meth:`_walk`): a pair with distances d_a, d_b at the ends keeps (d_a + d_b
-        − travel)/2, so the slot may travel d_a + d_b − 2·reserve [m] (a slot with no pair reported
-        at either end: its margin at both, two strides). Each such slot with that travel; in a
-        glide, instead of the gliding bodies' slots, the way the glide may go (:data:`GLIDE_ROW`)
-        before a pair of theirs with a still geom comes nearer than the reserve plus twice the
-        glide's slack (:func:`~vjsim.plan.glide.extent`; :mod:`vjsim.plan.glide`). None where the held tube
-        is still seated (then only the step)."""
-        if a.seated or b.seated:
-            return None
-        limits, margins, strides, glide = [], self.margins, self.strides, self.gliding
-        gliders = self.gliders if glide is not None else ()
-        for slot in a.near.keys() | b.near.keys():
-            if slot in gliders:
-                continue
-            gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * (self.reserve + self.tolerance)
-            if gap < 2 * strides[slot]:
-                limits.append((slot, gap))
-        if glide is not None:
-            width = None if a is b else glide.sigma[j] - glide.sigma[i]
-            floor, reach = self.reserve + self.tolerance + 2 * glide.slack, np.inf
-            for key in a.planes.keys() | b.planes.keys():
-                at_a, at_b = a.planes.get(key), b.planes.get(key)
-                body = (at_a or at_b)[2]
-                reach = min(reach, extent(at_a and at_a[:2], at_b and at_b[:2], glide.sway[body], margins[body], floor, width))
-            if reach < np.inf:
-                limits.append((GLIDE_ROW, reach))
-        return limits
 
     def _sample(self, t: Trajectory, i: int) -> Sample:
         """Pose sample ``i`` of ``t`` in MuJoCo (the arm, the fingers and the held tube, or its park) and measure it."""
@@ -596,50 +506,162 @@ class Replayer:
         proven_to = None if record.unproven is None else t.time(record.unproven)
         report.motions.append(MotionSummary(t.motion, n, float(record.displacement.max(initial=0.0)), t.start, t.duration, proven_to))
 
-    def restore_tubes(self) -> None:
-        """Every tube of the box standing again, a rack empty (a cell replays several ranges of points in turn)."""
-        self.standing[:] = self.cell.tube_home == "box"
 
-    def hold(self, point_index: int) -> None:
-        """Grip the tube of a grid point: it no longer stands (the carried tube takes its place)."""
-        self.standing[point_index] = False
+class Walk:
+    """The walk of one motion ``t`` with its ``steps`` in ``replayer``'s cell: which of its samples
+    MuJoCo measures, from the first to the last (the module's proof); ``measured`` keeps them, by
+    the sample's fraction s, across refinements."""
 
-    def put(self, point_index: int) -> None:
-        """Leave the tube of a grid point in its rack slot (slot n for point n): it stands there from now on."""
-        self.standing[self.cell.task.n_points + point_index] = True
+    def __init__(self, replayer: Replayer, t: Trajectory, steps: Steps, measured: dict[float, Sample]):
+        self.replayer, self.t, self.steps, self.measured = replayer, t, steps, measured
 
-    def unloaded(self, point_index: int) -> None:
-        """The tubes as they stand once a grid point's cycle is done: gripped, and in a re-rack task put in its slot."""
-        self.hold(point_index)
-        if self.cell.task.rack is not None:
-            self.put(point_index)
+    def run(self) -> tuple[list[int], np.ndarray, list[float]]:
+        """Measure samples of ``t`` from its first to its last, each as far on as the last one's
+        distances allow (:meth:`limits`; ``measured`` keeps them, by s), and shorter where the
+        far end turns out closer; the samples measured in order, and how many parts each step
+        ``(n − 1,)`` must be split into where even the next sample is too far, and each hop's
+        proof: the step [m] whose samples it is as safe as (at most the step; inf for a hop whose
+        samples are neither close enough for their distances nor a step apart). Without a
+        lookahead, every sample.
 
-    def run_points(self, indices: list[int], points: list[ProgramPoint], q: np.ndarray, reports: list[PointReport]) -> np.ndarray:
-        """Replay the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
-        first from joint values ``q`` ``(6,)`` [rad], each into its report of ``reports``; returns
-        the joint values where the last cycle ends. The cycles of a few points at a time are
-        planned together (:meth:`~vjsim.plan.cycle.CyclePlanner.batches`: each from where the one before
-        ends, which MuJoCo does not change), then sampled together (:meth:`sampled`)."""
-        done = 0
-        for batch, cycles in self.planner.batches(indices, points, q):
-            q = cycles[-1].motions[-1].q[-1]
-            sampled = self.sampled([motion for cycle in cycles for motion in cycle.motions])
-            tubes = []
-            for i, cycle in zip(batch, cycles):  # each motion's standing tubes, as the cycles grip them in turn
-                for motion, (_, _, near) in zip(cycle.motions, sampled[len(tubes) :]):
-                    if motion.motion == "grip":
-                        self.hold(i)
-                    elif motion.motion == "withdraw":  # the tube stands in its slot, between the open fingers
-                        self.put(i)
-                    tubes.append(self.standing_near(near))
-            records = iter(self.measure_together([(t, travel, standing) for (t, travel, _), standing in zip(sampled, tubes)]))
-            for i, cycle, report in zip(batch, cycles, reports[done:]):
-                for entry in point_checks():
-                    entry.run(points[i], cycle, report)
-                for _ in cycle.motions:
-                    self.judge(next(records), report)
-            done += len(batch)
-        return q
+        A hop may take every slot two of its strides (in strides: the largest over the slots of
+        each slot's ``travel`` ``(n − 1, S)`` [m] over its stride), and each slot that MuJoCo
+        reported closer at either end only as far as its distances allow; in a glide, the gliding
+        bodies' pairs with what stands still only as far as their separating planes allow (in the
+        way along the glide). Samples no body point travels more than the step between (the bodies'
+        slots) are always close enough."""
+        r, t, measured = self.replayer, self.t, self.measured
+        travel, r.gliding = self.steps
+        n, fractions = len(t.q), t.s.tolist()
+        parts = np.ones(n - 1, dtype=int)
+
+        def at(k: int) -> Sample:
+            sample = measured.get(fractions[k])
+            if sample is None:
+                sample = measured[fractions[k]] = r._sample(t, k)
+            return sample
+
+        step = r.step * (1 + 1e-9)
+        if r.every:
+            for k in range(n):
+                at(k)
+            hops = travel[:, : len(r.stride)].max(axis=1, initial=0.0)
+            return list(range(n)), parts, np.where(hops <= step, hops, np.inf).tolist()
+        cum = [0.0, *np.cumsum((travel / r.slot_stride).max(axis=1, initial=0.0)).tolist()]  # (plain lists: this loop runs once per measured sample)
+        moved = [0.0, *np.cumsum(travel[:, : len(r.stride)].max(axis=1, initial=0.0)).tolist()]  # [m] the bodies' largest
+        by_slot = np.concatenate([np.zeros((travel.shape[1], 1)), np.cumsum(travel.T, axis=1)], axis=1)  # [m] each slot's, (S, n)
+        rows: dict[int, list[float]] = {}  # the rows that limits need, as lists (bisect and indexing on them cost a tenth of numpy's)
+        if r.gliding is not None:
+            rows[GLIDE_ROW] = r.gliding.sigma
+
+        def row(slot: int) -> list[float]:
+            if slot not in rows:
+                rows[slot] = by_slot[slot].tolist()
+            return rows[slot]
+
+        known = [k for k, s in enumerate(fractions) if s in measured]
+
+        def farthest(i: int, limits: list[tuple[int, float]] | None) -> int:
+            """The last sample after ``i`` that a hop under ``limits`` may reach (at least the next)."""
+            j = i + 1
+            if limits is not None:
+                j = bisect_right(cum, cum[i] + 2.0 * (1 + 1e-9)) - 1
+                for slot, gap in limits:
+                    travelled = row(slot)
+                    j = min(j, bisect_right(travelled, travelled[i] + gap * (1 + 1e-9)) - 1)
+            return max(i + 1, j, bisect_right(moved, moved[i] + step) - 1)
+
+        def load(i: int, j: int, limits: list[tuple[int, float]] | None) -> float:
+            """The hop's largest travel over what it may travel (≤ 1: it fits), over its limits."""
+            if limits is None:
+                return np.inf
+            worst = (cum[j] - cum[i]) / 2.0
+            for slot, gap in limits:
+                travelled = row(slot)
+                moves = travelled[j] - travelled[i]
+                worst = max(worst, moves / gap if gap > 0 else (np.inf if moves > 0 else 0.0))
+            return worst
+
+        i, here, chosen, proof = 0, at(0), [0], []
+        while i < n - 1:
+            later = bisect_right(known, i)
+            j = min(farthest(i, self.limits(here, here, i, i)), n - 1, known[later] if later < len(known) else n - 1)
+            while True:
+                there = at(j)
+                limits = self.limits(here, there, i, j)
+                worst = load(i, j, limits)
+                hop = moved[j] - moved[i]
+                if worst <= 1 + 1e-9 or hop <= step:
+                    proof.append(min(hop, r.step * worst))  # as safe as samples this far apart (below the step: the README's proof)
+                    break
+                if j == i + 1:
+                    parts[i] = int(np.ceil(min(worst, hop / r.step)))
+                    proof.append(np.inf)  # not proven: refined, or at the last attempt the end of the motion's proof
+                    break
+                j = farthest(i, limits)
+            chosen.append(j)
+            i, here = j, there
+        return chosen, parts, proof
+
+    def limits(self, a: Sample, b: Sample, i: int, j: int) -> list[tuple[int, float]] | None:
+        """How far a hop between samples ``a`` and ``b`` (indices ``i``, ``j``; ``a`` is ``b``:
+        only a is known) may take the slots whose distances allow less than the two strides it may
+        take every slot (:meth:`run`): a pair with distances d_a, d_b at the ends keeps (d_a + d_b
+        − travel)/2, so the slot may travel d_a + d_b − 2·reserve [m] (a slot with no pair reported
+        at either end: its margin at both, two strides). Each such slot with that travel; in a
+        glide, instead of the gliding bodies' slots, the way the glide may go (:data:`GLIDE_ROW`)
+        before a pair of theirs with a still geom comes nearer than the reserve plus twice the
+        glide's slack (:func:`~vjsim.plan.glide.extent`; :mod:`vjsim.plan.glide`). None where the held tube
+        is still seated (then only the step)."""
+        if a.seated or b.seated:
+            return None
+        r = self.replayer
+        limits, margins, strides, glide = [], r.margins, r.strides, r.gliding
+        gliders = r.gliders if glide is not None else ()
+        for slot in a.near.keys() | b.near.keys():
+            if slot in gliders:
+                continue
+            gap = a.near.get(slot, margins[slot]) + b.near.get(slot, margins[slot]) - 2 * (r.reserve + r.tolerance)
+            if gap < 2 * strides[slot]:
+                limits.append((slot, gap))
+        if glide is not None:
+            width = None if a is b else glide.sigma[j] - glide.sigma[i]
+            floor, reach = r.reserve + r.tolerance + 2 * glide.slack, np.inf
+            for key in a.planes.keys() | b.planes.keys():
+                at_a, at_b = a.planes.get(key), b.planes.get(key)
+                body = (at_a or at_b)[2]
+                reach = min(reach, extent(at_a and at_a[:2], at_b and at_b[:2], glide.sway[body], margins[body], floor, width))
+            if reach < np.inf:
+                limits.append((GLIDE_ROW, reach))
+        return limits
+
+
+def run_points(replayer: Replayer, indices: list[int], points: list[ProgramPoint], q: np.ndarray, reports: list[PointReport]) -> np.ndarray:
+    """Replay with ``replayer`` the cycles of the admissible grid points ``indices`` (in order) of ``points``, the
+    first from joint values ``q`` ``(6,)`` [rad], each into its report of ``reports``; returns
+    the joint values where the last cycle ends. The cycles of a few points at a time are
+    planned together (:meth:`~vjsim.plan.cycle.CyclePlanner.batches`: each from where the one before
+    ends, which MuJoCo does not change), then sampled together (:meth:`Replayer.sampled`)."""
+    done = 0
+    for batch, cycles in replayer.planner.batches(indices, points, q):
+        q = cycles[-1].motions[-1].q[-1]
+        sampled = replayer.sampled([motion for cycle in cycles for motion in cycle.motions])
+        tubes = []
+        for i, cycle in zip(batch, cycles):  # each motion's standing tubes, as the cycles grip them in turn
+            for motion, (_, _, near) in zip(cycle.motions, sampled[len(tubes) :]):
+                if motion.motion == "grip":
+                    replayer.tubes.hold(i)
+                elif motion.motion == "withdraw":  # the tube stands in its slot, between the open fingers
+                    replayer.tubes.put(i)
+                tubes.append(replayer.tubes.near(near))
+        records = iter(replayer.measure_together([(t, travel, standing) for (t, travel, _), standing in zip(sampled, tubes)]))
+        for i, cycle, report in zip(batch, cycles, reports[done:]):
+            for entry in point_checks():
+                entry.run(points[i], cycle, report)
+            for _ in cycle.motions:
+                replayer.judge(next(records), report)
+        done += len(batch)
+    return q
 
 
 def replay_cell(task: Task, robot: Robot, clearance: float | None = None, meshes: bool = True) -> CellModel:
@@ -744,14 +766,14 @@ def _replay_points(chunk: list[int], program: Program | None = None, replayer: R
     if replayer is None:
         program, replayer = _WORKER
     earlier = [i for i in range(chunk[0]) if program.points[i].admissible]
-    replayer.restore_tubes()
+    replayer.tubes.restore()
     for i in earlier:  # taken already
-        replayer.unloaded(i)
+        replayer.tubes.unloaded(i)
     q = replayer.robot.home.copy()
     if earlier:  # where the previous point's cycle ends
         q = replayer.planner.plan_point(earlier[-1], program.points[earlier[-1]], q).motions[-1].q[-1]
     reports = [PointReport(program.points[i].index) for i in chunk]
-    q = replayer.run_points(chunk, program.points, q, reports)
+    q = run_points(replayer, chunk, program.points, q, reports)
     if chunk[-1] == max(i for i, p in enumerate(program.points) if p.admissible):
         for leg in replayer.planner.retreat(q, reports[-1].cycle_time, program.via_retreat):
             replayer.check(leg, reports[-1])

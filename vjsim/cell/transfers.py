@@ -104,7 +104,7 @@ class TransferPlanner:
         report = PointReport(-1)
         replayer = self.replayer
         sampled = replayer.sampled(motions)
-        for record in replayer.measure_together([(t, steps, replayer.standing_near(near)) for t, steps, near in sampled]):
+        for record in replayer.measure_together([(t, steps, replayer.tubes.near(near)) for t, steps, near in sampled]):
             replayer.judge(record, report)
         return report.failures
 
@@ -149,9 +149,9 @@ class TransferPlanner:
     def take(self, unloaded: list[int]) -> None:
         """The tubes as they stand after the points ``unloaded`` (grid indices) have been: those
         taken (and put in their rack slots), every other standing."""
-        self.replayer.restore_tubes()
+        self.replayer.tubes.restore()
         for i in unloaded:
-            self.replayer.unloaded(i)
+            self.replayer.tubes.unloaded(i)
 
     def ends(self, i: int, point: ProgramPoint) -> tuple[np.ndarray, np.ndarray, float]:
         """Where point ``i``'s lift ends ``(6,)`` [rad] as the replay runs it, the joint values at
@@ -186,7 +186,7 @@ class TransferPlanner:
         centres = pos[self.sphere_body[kept]] + np.einsum("kij,kj->ki", rot[self.sphere_body[kept]], self.sphere_centre[kept])
         tubes = np.zeros(0, int)
         if any(self._near(centres, self.sphere_radius[kept] + within, *region) for region in self.tube_regions):  # a collider's bounding sphere near the tubes: the pool's own test
-            tubes = replayer.standing_near(cell.tubes_near(pos[None], rot[None], within=within))
+            tubes = replayer.tubes.near(cell.tubes_near(pos[None], rot[None], within=within))
         replayer.place_tubes(tubes)
         measured = replayer._sample(sample, 0)
         return min(measured.near.values(), default=np.inf) >= within
@@ -317,12 +317,12 @@ def _plan_point(planner: TransferPlanner, i: int, point: ProgramPoint, q_prev: n
     planned = {}
     for motion, (a, b), holding in (("approach", (q_prev, point.q[-1]), False), ("place", (q_lift, q_place), True)):
         if any(f.motion == motion for f in failed):
-            replayer.standing[i] = not holding
+            replayer.tubes.now[i] = not holding
             planned[motion] = planner.transfer(motion, a, b, point.config, holding)
             if planned[motion] is None:
-                replayer.standing[i] = True
+                replayer.tubes.now[i] = True
                 return replace(point, admissible=False, transfer=f"no collision-free {_WAYS[motion]} was found")
-    replayer.unloaded(i)
+    replayer.tubes.unloaded(i)
     return replace(point, via_approach=planned.get("approach", NO_VIA), via_place=planned.get("place", NO_VIA))
 
 
@@ -331,5 +331,5 @@ _WAYS = {"approach": "approach to its lift top", "place": "transfer to the drop-
 
 def _rejected(planner: TransferPlanner, i: int, point: ProgramPoint, failure: Failure) -> ProgramPoint:
     """Point ``i`` not admissible for ``failure`` of its cycle: it is not unloaded, and its tube stays."""
-    planner.replayer.standing[i] = True
+    planner.replayer.tubes.now[i] = True
     return replace(point, admissible=False, transfer=f"its {failure.motion} fails the proof ({failure.detail})")
