@@ -212,13 +212,13 @@ def _parse_csv(text: str) -> list[tuple[str, float]]:
     return [(re.sub(r"_via\d+$", "", name), d) for name, d in out]
 
 
-@pytest.mark.parametrize("cell", ["walled", "reracked"])
-@pytest.mark.parametrize("fmt", ["krl", "rapid", "tp", "csv"])
+@pytest.mark.parametrize(("cell", "fmt"), [(cell, fmt) for fmt in ("krl", "rapid", "tp", "csv") for cell in ("walled", "reracked") if cell == "walled" or fmt in ("rapid", "tp")])
 def test_every_export_carries_the_motions_via_points_and_waits_of_the_report(tmp_path, request, cell, fmt):
     """Each format read back: the same motions as report.json, in its order — every via point a PTP
     of its own — with the report's waits (and, in RAPID, the PTPs' durations); the CSV's motions
-    with the report's durations. The paper robot is generic: every format takes it. Both the
-    walled drop-off and the re-rack (its insert, release and withdraw at every slot)."""
+    with the report's durations. The paper robot is generic: every format takes it. The walled
+    drop-off in all four, the re-rack (its insert, release and withdraw at every slot) in RAPID and
+    TP (tests/test_rerack.py reads KRL and CSV of the shipped re-rack task back)."""
     program = request.getfixturevalue(cell).program
     path = tmp_path / "program.json"
     write_program(program, path)

@@ -1,7 +1,8 @@
 """``python -m vjsim`` and the ``vjsim`` console script: the signal handlers first, then the command line.
 
-Ctrl-C or SIGTERM while the interpreter loads numpy and MuJoCo (before :func:`vjsim.app.cli.main` runs),
-or after the command's last file is complete, still ends with its one line and exit code (130, 143).
+Ctrl-C or SIGTERM while the interpreter loads numpy and MuJoCo (before :func:`vjsim.app.cli.main` runs)
+still ends with its one line and exit code (130, 143); once the command has returned its code (its
+files complete), a signal is ignored and the process ends with that code.
 """
 
 import os
@@ -15,11 +16,6 @@ def _name() -> str:
     return f"vjsim {sys.argv[1]}" if len(sys.argv) > 1 and not sys.argv[1].startswith("-") else "vjsim"
 
 
-def _after(signum, frame) -> None:
-    """A signal once the command is done (its files complete): its line and code, at once."""
-    os._exit(stopped(_name(), signum))
-
-
 def run() -> int:
     """Install the handlers, then load and run the command line; its exit code."""
     signal.signal(signal.SIGTERM, terminate)
@@ -29,9 +25,12 @@ def run() -> int:
         return stopped(_name(), stop)
     try:
         code = main()
+        # the command is done: the interpreter's shutdown would put the default handlers back, and a
+        # signal then (on any of its threads) would kill the process without a word; ignored, it
+        # ends with the command's code (handlers set to "ignore" are kept through the shutdown)
         for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, _after)
-    except KeyboardInterrupt as stop:  # in the instant between the command's end and the handlers above: it is done
+            signal.signal(signum, signal.SIG_IGN)
+    except KeyboardInterrupt as stop:  # in the instant between the command's end and the lines above: it is done
         os._exit(stopped(_name(), stop))
     return code
 
