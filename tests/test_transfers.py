@@ -244,3 +244,14 @@ def test_every_export_carries_the_motions_via_points_and_waits_of_the_report(tmp
         vias = [v for p in program.points if p.admissible for v in (*p.via_approach, *p.via_place)] + list(program.via_retreat)
         written = [np.radians([float(x) for x in re.findall(r"A\d ([-\d.]+)", line)]) for line in dat.splitlines() if re.match(r"DECL E6AXIS (G\d+_\d+_(TOP|PLACE)\d+|RETREAT\d+)_AX", line)]
         assert len(written) == len(vias) and np.allclose(written, vias, atol=1e-8)
+
+
+def test_the_planners_last_replay_is_the_validation_where_it_changed_nothing(walled):
+    """A program whose direct PTPs all pass keeps the planner's replay as its proof: the report is
+    the one a fresh replay gives, so `run` and the demo replay it once. Where the last round added
+    via points (the walled cell) there is none: validate replays."""
+    outcome = _planned(kr6_cell("direct", (2, 2), place=True))
+    assert outcome.plan.proof is not None and outcome.plan.taught == outcome.plan.sampled == 0
+    program = outcome.program
+    assert report_dict(program, outcome.plan.proof) == report_dict(program, replay_program(program, KR6))
+    assert walled.plan.proof is None and walled.plan.vias > 0

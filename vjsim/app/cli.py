@@ -117,7 +117,10 @@ def _print_validate(outcome, seconds: float) -> None:
     failed = {check: count for check, count in summary["failures"].items() if count}
     if failed:
         print("  failures: " + ", ".join(f"{check} {count}" for check, count in failed.items()))
-    print(f"  replay: {seconds:.2f} s ({summary['steps'] / max(seconds, 1e-9):,.0f} steps/s)")
+    if outcome.reused:
+        print("  replay: the transfer planner's proof of this very program (same cell, same step), not run again")
+    else:
+        print(f"  replay: {seconds:.2f} s ({summary['steps'] / max(seconds, 1e-9):,.0f} steps/s)")
     for path in outcome.files:
         print(f"  wrote {path}")
 
@@ -597,7 +600,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ("admissible, taught alpha", f"{program.admissible_before} of {n}"),
         ("admissible, optimised", f"{program.admissible} of {n} (optimiser {optimized.seconds:.2f} s)"),
         ("transfers", _plan_text(optimized.plan)),
-        ("MuJoCo validation", f"{summary['passed']} of {n} points passed, {summary['steps']} samples measured ({t_validate:.1f} s); "
+        ("MuJoCo validation", f"{summary['passed']} of {n} points passed, {summary['steps']} samples measured "
+                              f"({'the transfer planner’s proof of this program' if validated.reused else f'{t_validate:.1f} s'}); "
                               f"not admissible: {summary['failures']['not_admissible']}; failed in the replay: "
                               + (", ".join(f"{check} {count}" for check, count in summary["failures"].items() if count and check != "not_admissible") or "none")),
         ("cycle time", f"{summary['cycle_time']:.1f} s ({summary['cycle_time'] / 60:.1f} min) to unload the {n - summary['not_admissible']} admissible tubes "

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..cell.replay import Replay, replay_program
 from ..cell.report import junit_xml, point_statuses, read_report, report_dict, write_report
-from ..cell.transfers import PlanStats, plan_transfers
+from ..cell.transfers import PLAN_STEP, PlanStats, plan_transfers
 from ..errors import EnvironmentUnsupported, InputError
 from ..files import write_set
 from ..model.geometry import wrap_angle
@@ -196,11 +196,13 @@ def run_optimize(task: Task, robot: Robot, out_dir: Path, plots: bool = True, ou
 
 @dataclass
 class ValidateOutcome:
-    """What the validate stage produced: the replay, the report dict and the files written."""
+    """What the validate stage produced: the replay, the report dict and the files written, and
+    whether the replay was the transfer planner's (``reused``)."""
 
     replay: Replay
     report: dict
     files: list[Path] = field(default_factory=list)
+    reused: bool = False
 
 
 def check_cell_task(program: Program, task: Task) -> Task:
@@ -222,10 +224,13 @@ def check_cell_task(program: Program, task: Task) -> Task:
 
 
 def run_validate(program: Program, robot: Robot, report_path: Path, junit_path: Path, step: float, task: Task | None = None,
-                 clearance: float | None = None, workers: int | None = None, cycle_plot: Path | None = None) -> ValidateOutcome:  # fmt: skip
+                 clearance: float | None = None, workers: int | None = None, cycle_plot: Path | None = None, replay: Replay | None = None) -> ValidateOutcome:  # fmt: skip
     """Replay the program in MuJoCo (in its own cell, or ``task``'s; see :func:`replay_program`) and
-    write the report and JUnit files, and the cycle-time map to ``cycle_plot`` when given, as one set."""
-    replay = replay_program(program, robot, step, task=task, clearance=clearance, workers=workers)
+    write the report and JUnit files, and the cycle-time map to ``cycle_plot`` when given, as one set.
+    ``replay``: this program's replay at this step in its own cell, where the caller has it (the
+    transfer planner's proof, :attr:`~vjsim.cell.transfers.PlanStats.proof`)."""
+    reused = replay is not None
+    replay = replay or replay_program(program, robot, step, task=task, clearance=clearance, workers=workers)
     report = report_dict(program, replay)
     writers = {report_path: lambda path: write_report(report, path), junit_path: lambda path: path.write_text(junit_xml(report), encoding="utf-8")}
     if cycle_plot is not None:
@@ -233,7 +238,7 @@ def run_validate(program: Program, robot: Robot, report_path: Path, junit_path: 
 
         writers[cycle_plot] = lambda path: plot_cycle_time(task or program.task, report, path)
     files = write_set(writers)
-    return ValidateOutcome(replay, report, files)
+    return ValidateOutcome(replay, report, files, reused)
 
 
 @dataclass
@@ -245,17 +250,20 @@ class RunOutcome:
     validate_seconds: float
 
 
-def run_task(task: Task, robot: Robot, out_dir: Path, plots: bool = True, step: float = 1e-3, clearance: float | None = None,
+def run_task(task: Task, robot: Robot, out_dir: Path, plots: bool = True, step: float = PLAN_STEP, clearance: float | None = None,
              workers: int | None = None, optimized: Callable[[OptimizeOutcome], None] | None = None, outcome: OptimizeOutcome | None = None) -> RunOutcome:  # fmt: skip
     """Optimise ``task`` into ``out_dir`` (program.json and plots; ``outcome``: its optimisation
     where the caller has it, :func:`run_optimize`), then validate the program there (report.json,
-    junit.xml); ``optimized`` is called between the stages (to report progress)."""
+    junit.xml); ``optimized`` is called between the stages (to report progress). Where the transfer
+    planner's last round replayed the very program (at the default step and clearance), that is its
+    validation: replayed once, not twice."""
     first = run_optimize(task, robot, out_dir, plots, outcome)
     if optimized is not None:
         optimized(first)
     start = time.perf_counter()
+    proof = first.plan.proof if step == PLAN_STEP and clearance is None else None  # the planner proved this very program already
     second = run_validate(first.program, robot, out_dir / "report.json", out_dir / "junit.xml", step, clearance=clearance, workers=workers,
-                          cycle_plot=out_dir / CYCLE_PLOT if plots else None)  # fmt: skip
+                          cycle_plot=out_dir / CYCLE_PLOT if plots else None, replay=proof)  # fmt: skip
     return RunOutcome(first, second, time.perf_counter() - start)
 
 

@@ -38,11 +38,12 @@ from ..plan.cycle import Trajectory
 from ..plan.lift import LiftGeometry
 from ..plan.program import NO_VIA, Program, ProgramPoint
 from .checks import Failure, PointReport
-from .replay import LOOKAHEAD, Replayer, replay_cell, replay_program
+from .replay import LOOKAHEAD, Replay, Replayer, replay_cell, replay_program
 
 PLAN_MARGIN = LOOKAHEAD["PTP"]  # [m] beyond the clearance: what the sampling-based planner's states keep (the tool's lookahead in a PTP, the least beyond the clearance that MuJoCo reports there)
 CHECK_SPACING = 1.8 * PLAN_MARGIN  # [m] the most any body point moves between two states the planner checks: each point of a motion lies within half of it of a checked state, so keeps the clearance
 RISES = (0.1, 0.25)  # [m] the safe heights the taught via points go up to, along the box normal
+PLAN_STEP = 1e-3  # [m] the proof's step the planner proves with (validate's default)
 PLAN_TIME = 5.0  # [s] OMPL's budget for one transfer
 PLAN_SEED = 1  # OMPL's random seed: the same program plans the same via points
 MIN_REACH = 0.05  # [m] the least weight of a joint in the planner's metric (a joint's reach)
@@ -51,8 +52,10 @@ MIN_REACH = 0.05  # [m] the least weight of a joint in the planner's metric (a j
 @dataclass
 class PlanStats:
     """What the planning did: transfers proven ``direct``, with ``taught`` via points, with
-    ``sampled`` ones (OMPL), and ``failed`` (the point not admissible); ``seconds`` [s]; and the
-    ``vias`` in the program."""
+    ``sampled`` ones (OMPL), and ``failed`` (the point not admissible); ``seconds`` [s]; the
+    ``vias`` in the program; and ``proof``, the replay of the very program planned where its
+    last round changed nothing (the validation of it, at the same step in its own cell: None
+    where the last round added via points)."""
 
     direct: int = 0
     taught: int = 0
@@ -60,6 +63,7 @@ class PlanStats:
     failed: int = 0
     vias: int = 0
     seconds: float = 0.0
+    proof: Replay | None = None
 
     @property
     def transfers(self) -> int:
@@ -249,7 +253,7 @@ class TransferPlanner:
         return np.array(chain) if chain else NO_VIA
 
 
-def plan_transfers(program: Program, robot: Robot, step: float = 1e-3, workers: int | None = None) -> tuple[Program, PlanStats]:
+def plan_transfers(program: Program, robot: Robot, step: float = PLAN_STEP, workers: int | None = None) -> tuple[Program, PlanStats]:
     """``program`` with every PTP of its cycle proven or planned (the module's doc): via points where
     a direct PTP fails, and the points whose drop-off or transfer cannot work not admissible, with
     the reason. A task without a drop-off is returned as it is (it has no cycle to plan).
@@ -266,7 +270,7 @@ def plan_transfers(program: Program, robot: Robot, step: float = 1e-3, workers: 
     planner = None  # (built at the first failure: most programs need none)
     while True:
         replay = replay_program(program, robot, step, workers=workers)
-        points, retreat, settled = list(program.points), program.via_retreat, True
+        points, retreat, settled, unchanged = list(program.points), program.via_retreat, True, True
         admissible = [i for i, p in enumerate(points) if p.admissible]
         for n, i in enumerate(admissible):
             failed = [f for f in replay.points[i].failures if f.motion != "retreat"]
@@ -275,7 +279,7 @@ def plan_transfers(program: Program, robot: Robot, step: float = 1e-3, workers: 
             planner = planner or TransferPlanner(program, robot, step=step)
             planner.take(admissible[:n])
             q_prev = planner.ends(admissible[n - 1], points[admissible[n - 1]])[1] if n else robot.home
-            points[i] = _plan_point(planner, i, points[i], q_prev, failed)
+            points[i], unchanged = _plan_point(planner, i, points[i], q_prev, failed), False
             if not points[i].admissible:  # its tube stays: the later points are replayed again
                 settled = False
                 break
@@ -283,13 +287,14 @@ def plan_transfers(program: Program, robot: Robot, step: float = 1e-3, workers: 
         if settled and last is not None and any(f.motion == "retreat" for f in replay.points[last].failures):
             planner = planner or TransferPlanner(program, robot, step=step)
             planner.take(admissible)
-            retreat = planner.transfer("retreat", planner.ends(last, points[last])[1], robot.home, points[last].config, holding=False)
+            retreat, unchanged = planner.transfer("retreat", planner.ends(last, points[last])[1], robot.home, points[last].config, holding=False), False
             if retreat is None:  # no way home from the last drop-off: that point is not unloaded
                 points[last], retreat, settled = replace(points[last], admissible=False, transfer="no collision-free way home from its drop-off was found"), NO_VIA, False
         program = replace(program, points=points, via_retreat=retreat)
         if settled:
             break
     stats = planner.stats if planner else PlanStats()
+    stats.proof = replay if unchanged else None
     stats.direct = 2 * program.admissible + 1 - stats.taught - stats.sampled if program.admissible else 0
     stats.vias = sum(len(p.via_approach) + len(p.via_place) for p in program.points if p.admissible) + len(program.via_retreat)
     stats.seconds = time.perf_counter() - start
