@@ -798,7 +798,9 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     _add_gripper(spec, task, margin)
     if visuals:
         tube_rgba = np.broadcast_to(TUBE_RGBA if tube_rgba is None else tube_rgba, (task.n_points, 4))
-    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, max(1, min(pool, tube_count(task))), tube_faces)
+    grids = tube_grids(task)
+    pool = max(1, min(pool, sum(grid.n_points for grid in grids)))  # at most a slot per tube
+    _add_box_and_tubes(spec, task, tube_rgba if visuals else None, margin, pool, tube_faces)
     for i, obstacle in enumerate(task.scene.obstacles):
         _add_box(spec, spec.worldbody, f"obstacle_{i}", obstacle.T_base_obstacle, np.asarray(obstacle.size) / 2, ENV, [0.5, 0.5, 0.8, 1], margin)
     if task.scene.pedestal is not None:
@@ -827,7 +829,7 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
     def joint_id(name):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
 
-    slots = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"tube_slot_{j}") for j in range(max(1, min(pool, tube_count(task))))]
+    slots = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"tube_slot_{j}") for j in range(pool)]
     model.body_contype[slots] = model.body_conaffinity[slots] = 0  # empty: out of the broad phase until the replay fills them
     carried_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "carried_tube")
     joints = np.array([joint_id(f"joint_{j}") for j in range(1, 7)])
@@ -844,15 +846,15 @@ def build_cell(task: Task, robot: Robot, visuals: bool = True, meshes: bool = Tr
         slot_geoms=np.array([int(model.body_geomadr[b]) for b in slots]),
         slot_bodies=np.array(slots),
         slot_mocap=np.array([int(model.body_mocapid[b]) for b in slots]),
-        tube_pos=np.concatenate([_tube_centres(grid) for grid in tube_grids(task)]),
-        tube_quat=np.concatenate([np.repeat(matrix_to_quat(grid.T_base_box[:3, :3])[None], grid.n_points, axis=0) for grid in tube_grids(task)]),
+        tube_pos=np.concatenate([_tube_centres(grid) for grid in grids]),
+        tube_quat=np.concatenate([np.repeat(matrix_to_quat(grid.T_base_box[:3, :3])[None], grid.n_points, axis=0) for grid in grids]),
         drawn_tubes=(TubeTexture.of(model, task) if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, "tubes") >= 0 else TubeMeshes.of(model, task)) if visuals else None,
-        drawn_rack=TubeMeshes.of(model, task.rack_task(), RACK_TUBES) if visuals and task.rack is not None else None,
+        drawn_rack=TubeMeshes.of(model, grids[1], RACK_TUBES) if visuals and len(grids) > 1 else None,
         carried_qpos=int(model.jnt_qposadr[model.body_jntadr[carried_body]]),
         carried_body=int(carried_body),
         carried_geoms=np.flatnonzero((model.geom_bodyid == carried_body) & (model.geom_contype > 0)),
         reach=_reach(model, joints, float(np.hypot(sc.tube_height, sc.tube_radius)), tcp),
-        floor_geoms=np.array([geom_id(f"{name}_floor") for name in ("box", "rack")[: len(tube_grids(task))]]),
+        floor_geoms=np.array([geom_id(f"{name}_floor") for name in ("box", "rack")[: len(grids)]]),
         chain=_chain(model, carried_body),
         clearance=clearance,
         margin=margin,

@@ -135,9 +135,7 @@ def _add(block: _Block, move: str, target: tuple[str, np.ndarray], where: str) -
     else:
         if kind != "E6POS":
             raise InputError(f"{where}: a LIN to an {kind}: vjsim reads LINs to E6POS targets")
-        if block.place and len(block.lins) >= 4:
-            raise InputError(f"{where}: a fifth LIN at one grid point")
-        block.lins.append(values)
+        block.lins.append(values)  # (how many a point has: _program's to check)
 
 
 def _program(task: Task, robot: Robot, blocks: dict[tuple[int, int], _Block], T_base_ref: np.ndarray, retreat: list[np.ndarray], source: str) -> Program:
@@ -194,7 +192,7 @@ def _racks(task: Task, robot: Robot, blocks: dict[tuple[int, int], _Block], indi
     target is not the task's slot."""
     rack = task.rack_task()
     geometry = LiftGeometry.from_task(rack)
-    out: list[RackLift | None] = [None] * task.n_points
+    slots, alpha0, alpha1, config = [], [], [], []
     for index, block in blocks.items():
         i, where = indices[index], f"{source}:{block.line}: grid point {index}"
         slot, over = (T_base_ref @ _pose(v) for v in block.lins[2:])
@@ -203,10 +201,14 @@ def _racks(task: Task, robot: Robot, blocks: dict[tuple[int, int], _Block], indi
             if np.linalg.norm(T[:3, 3] - expected) > POSITION_TOLERANCE:
                 raise InputError(f"{where}: its rack target is {np.linalg.norm(T[:3, 3] - expected) * 1e3:.3f} mm from slot {i}'s lift: the rack is the task's")
         a0, a1 = _alpha(geometry, slot, where), _alpha(geometry, over, where)
-        a1 = a0 + wrap_angle(a1 - a0)
-        config = int(robot.configuration(block.place[-1])) if block.place else 0
-        result = evaluate(robot, geometry, np.array([i]), np.array([a0]), np.array([a1]), np.array([config]))
-        out[i] = RackLift(config, (a0, a1), result.q[0], True, float(result.margin[0]))
+        slots.append(i)
+        alpha0.append(a0)
+        alpha1.append(a0 + wrap_angle(a1 - a0))
+        config.append(int(robot.configuration(block.place[-1])) if block.place else 0)
+    result = evaluate(robot, geometry, np.array(slots, dtype=int), np.array(alpha0), np.array(alpha1), np.array(config, dtype=int))  # (one call for all)
+    out: list[RackLift | None] = [None] * task.n_points
+    for k, i in enumerate(slots):
+        out[i] = RackLift(config[k], (alpha0[k], alpha1[k]), result.q[k], True, float(result.margin[k]))
     return out
 
 

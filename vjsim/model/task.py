@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import InputError
 from .configs import NOTATIONS, slot_of
 from .geometry import abc_to_matrix, pose
-from .robots import load_robot, robot_names
+from .robots import Robot, load_robot, robot_names
 
 MAX_POINTS = 1_000_000
 MAX_STEPS = 10_000
@@ -507,26 +507,26 @@ def _parse_config(read: _Reader, value: Any, robot: str) -> int | None:
         return None
     if value == "taught":
         return TAUGHT
-    vendor = load_robot(robot).vendor
+    if not isinstance(value, dict | str):
+        return read._integer(value, "config", 0, 7)
+    arm = load_robot(robot)
+    vendor = arm.vendor
     key = NOTATIONS[vendor][0] if vendor in NOTATIONS else None
     notation = {"kuka": "{ status = S }", "abb": "{ cfx = N }", "fanuc": '"N U T" (F/N, U/D, T/B)'}.get(vendor)
     expected = f'an integer 0..7, "taught", "auto"{f" or {notation}" if notation else ""}'
     if isinstance(value, dict):
         if key not in ("status", "cfx") or set(value) != {key}:
             raise read.fail("config", f"expected {expected} for the {robot}, got a table of {', '.join(map(str, value)) or 'nothing'}")
-        number = read._integer(value[key], f"config.{key}", 0, 7)
-        return _slot(read, robot, number, f"config.{key}")
-    if isinstance(value, str):
-        flags = " ".join(value.upper().split())
-        if key != "flags" or not re.fullmatch(r"[FN] [UD] [TB]", flags):
-            raise read.fail("config", f"expected {expected}, got {_kind(value)}")
-        return _slot(read, robot, flags, "config")
-    return read._integer(value, "config", 0, 7)
+        return _slot(read, arm, read._integer(value[key], f"config.{key}", 0, 7), f"config.{key}")
+    flags = " ".join(value.upper().split())
+    if key != "flags" or not re.fullmatch(r"[FN] [UD] [TB]", flags):
+        raise read.fail("config", f"expected {expected}, got {_kind(value)}")
+    return _slot(read, arm, flags, "config")
 
 
-def _slot(read: _Reader, robot: str, value: int | str, key: str) -> int:
+def _slot(read: _Reader, robot: Robot, value: int | str, key: str) -> int:
     try:
-        return slot_of(load_robot(robot), value)
+        return slot_of(robot, value)
     except ValueError as error:
         raise read.fail(key, str(error)) from None
 

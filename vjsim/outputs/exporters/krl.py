@@ -117,7 +117,7 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
             src.append(f"; point ({k}, {l}) left out: not admissible ({reasons[i]})")
             continue
         tag = f"G{k}_{l}"
-        src.append(f"; ---- {point_title(point, i, task.rack and task.rack.count)}")
+        src.append(f"; ---- {point_title(point, i, task)}")
         for mv in moves.moves():
             if mv.kind == "PTP":
                 target = f"{tag}_{_PTP_NAMES[mv.motion]}{'' if mv.via is None else mv.via}_AX"

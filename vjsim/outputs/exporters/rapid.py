@@ -126,7 +126,7 @@ def files(sequence: MotionSequence, folder: Path, options: ExportOptions) -> dic
             main.append(f"    ! point ({k}, {l}) left out: not admissible ({reasons[i]})")
             continue
         tag = f"g{k}_{l}"
-        main.append(f"    ! {point_title(point, i, task.rack and task.rack.count)}")
+        main.append(f"    ! {point_title(point, i, task)}")
         for mv in moves.moves():
             if mv.kind == "PTP":
                 main.append(ptp(f"{tag}_{_PTP_NAMES[mv.motion]}{'' if mv.via is None else mv.via}_j", mv.q, mv.duration))

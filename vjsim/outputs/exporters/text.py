@@ -8,6 +8,7 @@ import numpy as np
 
 from ..._version import __version__
 from ...errors import InputError
+from ...model.task import Task
 from ...plan.program import ProgramPoint
 from .sequence import MotionSequence
 
@@ -41,12 +42,12 @@ def header(sequence: MotionSequence) -> list[str]:
             *(sequence.proof.lines() if sequence.proof else [])]  # fmt: skip
 
 
-def point_title(point: ProgramPoint, index: int, rack_count: tuple[int, int] | None) -> str:
+def point_title(point: ProgramPoint, index: int, task: Task) -> str:
     """A point's comment line in a program: its grid index, α, configuration and margin, and in a
-    re-rack task (``rack_count`` the rack's slots) its slot and the slot's α (plain ASCII)."""
+    re-rack ``task`` its slot (slot ``index`` for flat grid index ``index``) and the slot's α (plain ASCII)."""
     k, l = point.index
     text = f"grid point ({k}, {l}): alpha {np.degrees(point.alpha[0]):.3f} -> {np.degrees(point.alpha[1]):.3f} deg, config {point.config}, margin {np.degrees(point.margin):.2f} deg"
     if point.rack is None:
         return text
-    a, b = divmod(index, rack_count[1])
+    a, b = divmod(index, task.rack.count[1])
     return text + f"; into rack slot ({a}, {b}): alpha {np.degrees(point.rack.alpha[1]):.3f} -> {np.degrees(point.rack.alpha[0]):.3f} deg"
